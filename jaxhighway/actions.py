@@ -1,0 +1,81 @@
+"""DiscreteMetaAction for MDP vehicles. Port of highway_env/envs/common/action.py::
+DiscreteMetaAction and highway_env/vehicle/controller.py::MDPVehicle.act (highway-env 1.12.1).
+
+Out-of-range action ids (under jit no error can be raised) act as IDLE; a checked env
+raises instead (see `HighwayEnv`).
+"""
+
+import jax.numpy as jnp
+from jax import Array
+
+from jaxhighway.constants import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER
+from jaxhighway.controller import speed_to_index
+from jaxhighway.params import EnvConfig, EnvParams
+from jaxhighway.road import is_reachable_from, local_coordinates
+from jaxhighway.types import Vehicles
+
+
+def meta_action_table(config: EnvConfig) -> tuple[int, ...]:
+    """Meta action (LANE_LEFT..SLOWER) of each action id of the configured space.
+
+    Source: highway_env/envs/common/action.py::DiscreteMetaAction.ACTIONS_ALL/LAT/LONGI
+    """
+    if config.lateral and config.longitudinal:
+        return (LANE_LEFT, IDLE, LANE_RIGHT, FASTER, SLOWER)
+    if config.lateral:
+        return (LANE_LEFT, IDLE, LANE_RIGHT)
+    return (SLOWER, IDLE, FASTER)
+
+
+def action_in_range(action: Array, config: EnvConfig) -> Array:
+    """Whether each action id is in [0, num_actions) (bool, same shape)."""
+    return (action >= 0) & (action < config.num_actions)
+
+
+def apply_meta_action(
+    vehicles: Vehicles,
+    controlled: Array,
+    action: Array,
+    params: EnvParams,
+    config: EnvConfig,
+) -> Vehicles:
+    """Update the targets of the controlled vehicles from their meta-actions.
+
+    FASTER/SLOWER move one step on the target-speed grid from the index of the *current*
+    speed; lane changes are relative to the current *target* lane and need the new lane
+    to be reachable.
+
+    Args:
+        vehicles: the state.
+        controlled: (num_agents,) slots of the controlled vehicles (static).
+        action: (num_agents,) int action ids.
+        params: env params.
+        config: static config.
+
+    Source: highway_env/vehicle/controller.py::MDPVehicle.act, ControlledVehicle.act
+    """
+    table = jnp.asarray(meta_action_table(config), jnp.int32)
+    valid = action_in_range(action, config)
+    meta = jnp.where(valid, table[jnp.clip(action, 0, config.num_actions - 1)], IDLE)
+    v = vehicles
+    n_speeds = config.num_target_speeds
+    speed = v.speed[controlled]
+    index = speed_to_index(speed, params.target_speeds)
+    new_index = jnp.where(meta == FASTER, index + 1, jnp.where(meta == SLOWER, index - 1, 0))
+    new_index = jnp.clip(new_index, 0, n_speeds - 1).astype(jnp.int32)
+    speed_change = (meta == FASTER) | (meta == SLOWER)
+    speed_index = jnp.where(speed_change, new_index, v.speed_index[controlled])
+    target_speed = jnp.where(
+        speed_change, params.target_speeds[new_index], v.target_speed[controlled]
+    )
+    target = v.target_lane_index[controlled]
+    step = jnp.where(meta == LANE_RIGHT, 1, jnp.where(meta == LANE_LEFT, -1, 0))
+    candidate = jnp.clip(target + step, 0, config.lanes_count - 1).astype(jnp.int32)
+    s, r = local_coordinates(v.position[controlled], candidate)
+    lane_change = (step != 0) & is_reachable_from(s, r)
+    target = jnp.where(lane_change, candidate, target)
+    return v.replace(
+        speed_index=v.speed_index.at[controlled].set(speed_index),
+        target_speed=v.target_speed.at[controlled].set(target_speed),
+        target_lane_index=v.target_lane_index.at[controlled].set(target),
+    )

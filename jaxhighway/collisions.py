@@ -1,0 +1,144 @@
+"""Predictive rectangle collisions. Port of highway_env/utils.py::are_polygons_intersecting and
+highway_env/vehicle/objects.py::RoadObject.handle_collisions/_is_colliding
+(highway-env 1.12.1)."""
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from jaxhighway.constants import DIAGONAL, LENGTH, WIDTH
+from jaxhighway.types import Vehicles
+
+
+def rect_corners(position: Array, heading: Array) -> Array:
+    """Corners (..., 4, 2) [m] of vehicle rectangles, in highway-env's polygon order.
+
+    Source: highway_env/vehicle/objects.py::RoadObject.polygon
+    """
+    local = jnp.array(
+        [[-LENGTH / 2, -WIDTH / 2], [-LENGTH / 2, WIDTH / 2],
+         [LENGTH / 2, WIDTH / 2], [LENGTH / 2, -WIDTH / 2]],
+        dtype=position.dtype,
+    )  # fmt: skip
+    c, s = jnp.cos(heading)[..., None], jnp.sin(heading)[..., None]
+    x = c * local[:, 0] + -s * local[:, 1] + position[..., 0:1]
+    y = s * local[:, 0] + c * local[:, 1] + position[..., 1:2]
+    return jnp.stack([x, y], axis=-1)
+
+
+def _interval_distance(min_a, max_a, min_b, max_b):
+    return jnp.where(min_a < min_b, min_b - max_a, min_a - max_b)
+
+
+def polygons_intersecting(
+    a: Array, b: Array, displacement_a: Array, displacement_b: Array
+) -> tuple[Array, Array, Array]:
+    """Separating-axis test of two rectangles, with A swept by its displacement.
+
+    Args:
+        a, b: (..., 4, 2) corners [m].
+        displacement_a, displacement_b: (..., 2) displacements over the frame [m].
+
+    Returns:
+        (intersecting, will_intersect, translation): (...,) bool, (...,) bool and the
+        (..., 2) minimum translation [m] that pushes A out of B (zero unless
+        will_intersect).
+
+    Source: highway_env/utils.py::are_polygons_intersecting
+    """
+    shape = a.shape[:-2]
+    intersecting = jnp.ones(shape, bool)
+    will_intersect = jnp.ones(shape, bool)
+    min_distance = jnp.full(shape, jnp.inf, a.dtype)
+    axis_best = jnp.zeros((*shape, 2), a.dtype)
+    center = (((a[..., 0, :] + a[..., 1, :]) + a[..., 2, :]) + a[..., 3, :]) / 4 - (
+        ((b[..., 0, :] + b[..., 1, :]) + b[..., 2, :]) + b[..., 3, :]
+    ) / 4
+    rel = displacement_a - displacement_b
+    for polygon in (a, b):
+        for k in range(4):
+            p1, p2 = polygon[..., k, :], polygon[..., (k + 1) % 4, :]
+            normal = jnp.stack([-p2[..., 1] + p1[..., 1], p2[..., 0] - p1[..., 0]], -1)
+            normal = normal / jnp.sqrt(
+                normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1]
+            )[..., None]
+            proj_a = a[..., 0] * normal[..., None, 0] + a[..., 1] * normal[..., None, 1]
+            proj_b = b[..., 0] * normal[..., None, 0] + b[..., 1] * normal[..., None, 1]
+            min_a, max_a = proj_a.min(-1), proj_a.max(-1)
+            min_b, max_b = proj_b.min(-1), proj_b.max(-1)
+            separated = _interval_distance(min_a, max_a, min_b, max_b) > 0
+            # Once both flags are False highway-env breaks out of the loop; later axes
+            # can then only change the (unused) translation, so no break is needed.
+            intersecting = intersecting & ~separated
+            vp = normal[..., 0] * rel[..., 0] + normal[..., 1] * rel[..., 1]
+            min_a = jnp.where(vp < 0, min_a + vp, min_a)
+            max_a = jnp.where(vp < 0, max_a, max_a + vp)
+            distance = _interval_distance(min_a, max_a, min_b, max_b)
+            will_intersect = will_intersect & ~(distance > 0)
+            better = jnp.abs(distance) < min_distance
+            min_distance = jnp.where(better, jnp.abs(distance), min_distance)
+            toward_a = (center[..., 0] * normal[..., 0] + center[..., 1] * normal[..., 1]) > 0
+            axis = jnp.where(toward_a[..., None], normal, -normal)
+            axis_best = jnp.where(better[..., None], axis, axis_best)
+    translation = jnp.where(will_intersect[..., None], min_distance[..., None] * axis_best, 0.0)
+    return intersecting, will_intersect, translation
+
+
+@jax.named_scope("collisions.handle_collisions")
+def handle_collisions(vehicles: Vehicles, dt: float, max_pairs: int) -> tuple[Vehicles, Array]:
+    """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
+
+    A pair is tested if either vehicle checks collisions and it passes the spherical
+    pre-check (which uses the lower slot's signed speed). Of the pairs that pass, at most
+    `max_pairs` (the lowest (i, j) in loop order) run the exact SAT test; the number that
+    passed is returned so callers can detect an overflow.
+
+    Args:
+        vehicles: state after the kinematic step.
+        dt: integration step [s].
+        max_pairs: static bound on SAT tests per frame.
+
+    Returns:
+        (vehicles with `crashed`, `impact`, `has_impact` updated, number of pairs that
+        passed the pre-check ()).
+
+    Source: highway_env/vehicle/objects.py::RoadObject.handle_collisions
+    """
+    v = vehicles
+    n = v.speed.shape[0]
+    slots = jnp.arange(n)
+    # 1. Pre-check on all pairs, (num_vehicles, num_vehicles).
+    delta = v.position[None, :, :] - v.position[:, None, :]
+    dist = jnp.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
+    near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + v.speed[:, None] * dt)
+    tested = (
+        (slots[:, None] < slots[None, :])
+        & (v.check_collisions[:, None] | v.check_collisions[None, :])
+        & near
+    )
+    num_candidates = jnp.sum(tested)
+    # 2. Compact the candidate pairs (row-major = highway-env's loop order).
+    flat = jnp.nonzero(tested.reshape(-1), size=max_pairs, fill_value=0)[0]
+    valid = jnp.arange(max_pairs) < num_candidates
+    pi, pj = flat // n, flat % n
+    corners = rect_corners(v.position, v.heading)
+    disp = v.velocity * dt
+    inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj])
+    inter, will = inter & valid, will & valid
+    # 3. Crashes are an OR; the impact of vehicle k comes from the last will-intersect
+    # pair in loop order: the largest j > k if any, else the largest i < k.
+    crashed = v.crashed.at[pi].max(inter).at[pj].max(inter)
+    last_upper = jnp.full(n, -1).at[pi].max(jnp.where(will, pj, -1))
+    last_lower = jnp.full(n, -1).at[pj].max(jnp.where(will, pi, -1))
+    from_upper = will & (last_upper[pi] == pj)
+    from_lower = will & (last_lower[pj] == pi)
+    zeros = jnp.zeros_like(v.impact)
+    impact_upper = zeros.at[pi].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
+    impact_lower = zeros.at[pj].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
+    has_upper, has_lower = last_upper >= 0, last_lower >= 0
+    impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
+    vehicles = v.replace(
+        crashed=crashed, impact=jnp.where((has_upper | has_lower)[:, None], impact, v.impact),
+        has_impact=v.has_impact | has_upper | has_lower,
+    )
+    return vehicles, num_candidates

@@ -1,0 +1,64 @@
+"""Low-level lane and speed controllers, MDP speed grid. Port of
+highway_env/vehicle/controller.py::ControlledVehicle and MDPVehicle (highway-env 1.12.1)."""
+
+import jax.numpy as jnp
+from jax import Array
+
+from jaxhighway.constants import (
+    KP_A,
+    KP_HEADING,
+    KP_LATERAL,
+    LENGTH,
+    MAX_STEERING_ANGLE,
+)
+from jaxhighway.road import local_coordinates
+from jaxhighway.utils import not_zero, wrap_to_pi
+
+
+def steering_control(
+    position: Array, heading: Array, speed: Array, target_lane: Array
+) -> Array:
+    """Steering angle [rad] that tracks the centre of `target_lane`, clipped to +-pi/3.
+
+    Args:
+        position: (..., 2) [m]; heading, speed: (...,) [rad], [m/s].
+        target_lane: (...,) int lane ids.
+
+    Source: highway_env/vehicle/controller.py::ControlledVehicle.steering_control
+    """
+    _, r = local_coordinates(position, target_lane)
+    # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
+    lane_future_heading = 0.0
+    lateral_speed_command = -KP_LATERAL * r
+    heading_command = jnp.arcsin(
+        jnp.clip(lateral_speed_command / not_zero(speed), -1, 1)
+    )
+    heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
+    heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
+    slip_angle = jnp.arcsin(
+        jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
+    )
+    steering_angle = jnp.arctan(2 * jnp.tan(slip_angle))
+    return jnp.clip(steering_angle, -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
+
+
+def speed_control(speed: Array, target_speed: Array) -> Array:
+    """Proportional speed controller [m/s2] (no clip, as highway-env).
+
+    Source: highway_env/vehicle/controller.py::ControlledVehicle.speed_control
+    """
+    return KP_A * (target_speed - speed)
+
+
+def speed_to_index(speed: Array, target_speeds: Array) -> Array:
+    """Index of the closest target speed on a uniform grid, round-half-to-even (int32).
+
+    Args:
+        speed: (...,) [m/s].
+        target_speeds: (num_target_speeds,) [m/s].
+
+    Source: highway_env/vehicle/controller.py::MDPVehicle.speed_to_index
+    """
+    n = target_speeds.shape[-1]
+    x = (speed - target_speeds[0]) / (target_speeds[-1] - target_speeds[0])
+    return jnp.clip(jnp.round(x * (n - 1)), 0, n - 1).astype(jnp.int32)

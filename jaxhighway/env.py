@@ -1,0 +1,212 @@
+"""The highway environment: reset, frame loop, observation, reward, termination, auto-reset.
+Port of highway_env/envs/common/abstract.py::AbstractEnv.step/_simulate and
+highway_env/envs/highway_env.py::HighwayEnv (highway-env 1.12.1)."""
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+from jax.experimental import checkify
+
+from jaxhighway.actions import action_in_range, apply_meta_action
+from jaxhighway.collisions import handle_collisions
+from jaxhighway.controller import speed_control, steering_control
+from jaxhighway.kinematics import step_kinematics
+from jaxhighway.mobil import idm_act
+from jaxhighway.observations import observe_kinematics
+from jaxhighway.params import EnvConfig, EnvParams
+from jaxhighway.rewards import combine_rewards, reward_components
+from jaxhighway.road import is_on_road
+from jaxhighway.scenario import spawn_vehicles
+from jaxhighway.types import EnvState, Vehicles
+from jaxhighway.utils import float_dtype
+
+
+class HighwayEnv:
+    """highway-v0 / highway-fast-v0 with K controlled MDP vehicles among IDM/MOBIL traffic.
+
+    - Observation: Kinematics, float32 (obs_vehicles, num_features), or
+      (num_agents, obs_vehicles, num_features) with MultiAgentObservation.
+    - Action: DiscreteMetaAction ids, int () or (num_agents,) with MultiAgentAction
+      (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER). Out-of-range ids act as
+      IDLE; with `checked=True`, `step` raises instead.
+    - Reward: highway-env's reward, per controlled vehicle (agent 0 is highway-env's).
+    - terminated: per agent, crashed (sticky) or off-road with `offroad_terminal`.
+    - truncated: per agent, time >= duration, or the episode ended (see
+      `multi_agent_termination`) while this agent was not terminated.
+    - The episode ends when agent 0 terminates (highway-env), or any/all agents with
+      `multi_agent_termination`, or at the time limit; `step` then auto-resets and puts
+      the last observation in `info["final_observation"]`.
+
+    Example:
+        >>> env, params = jaxhighway.make("highway-v0")
+        >>> obs, state = env.reset(jax.random.key(0), params)
+        >>> obs, state, reward, terminated, truncated, info = env.step(
+        ...     jax.random.key(1), state, 1, params)
+    """
+
+    def __init__(self, config: EnvConfig, resolved: dict[str, Any], checked: bool = False):
+        self.env_config = config
+        self.config = resolved
+        self.checked = checked
+        self.controlled = np.asarray(config.controlled_index, np.int32)
+        self.max_collision_pairs = max(16, 2 * config.num_vehicles)
+
+    # ------------------------------------------------------------------ spaces
+    @property
+    def num_agents(self) -> int:
+        return self.env_config.controlled_vehicles
+
+    @property
+    def multi_agent(self) -> bool:
+        return self.env_config.multi_agent_observation
+
+    @property
+    def num_actions(self) -> int:
+        return self.env_config.num_actions
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        c = self.env_config
+        single = (c.obs_vehicles_count, len(c.obs_features))
+        return (self.num_agents, *single) if self.multi_agent else single
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        return (self.num_agents,) if self.env_config.multi_agent_action else ()
+
+    # ------------------------------------------------------------------ pure API
+    def reset_env(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
+        """Sample a new episode (no auto-reset logic)."""
+        vehicles = spawn_vehicles(key, params, self.env_config)
+        state = EnvState(
+            vehicles=vehicles,
+            time=jnp.zeros((), float_dtype()),
+            steps=jnp.zeros((), jnp.int32),
+        )
+        return self.observe(state), state
+
+    def observe(self, state: EnvState) -> Array:
+        """Kinematics observation of every agent (no agent axis in single-agent mode)."""
+        obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None))(
+            state.vehicles, jnp.asarray(self.controlled), self.env_config
+        )
+        return obs if self.multi_agent else obs[0]
+
+    def _simulate(self, vehicles: Vehicles, params: EnvParams) -> tuple[Vehicles, Array]:
+        c = self.env_config
+        dt = c.dt
+
+        def frame(v: Vehicles, _):
+            # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
+            v, idm_steering, idm_acc = idm_act(v, params, c.lanes_count)
+            steering = jnp.where(
+                v.is_controlled,
+                steering_control(v.position, v.heading, v.speed, v.target_lane_index),
+                idm_steering,
+            )
+            acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
+            # 3. road.step(dt): IDM timers, kinematics, then collisions.
+            v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
+            v = step_kinematics(v, steering, acc, dt, c.lanes_count)
+            v, pairs = handle_collisions(v, dt, self.max_collision_pairs)
+            return v, pairs
+
+        vehicles, pairs = jax.lax.scan(frame, vehicles, None, length=c.n_frames)
+        return vehicles, jnp.max(pairs)
+
+    def step_env(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """One env step (policy period) without auto-reset. `key` is unused (dynamics are
+        deterministic) and kept for API symmetry."""
+        del key
+        c = self.env_config
+        action = jnp.broadcast_to(jnp.asarray(action, jnp.int32), (self.num_agents,))
+        if self.checked:
+            checkify.check(
+                jnp.all(action_in_range(action, c)),
+                f"action out of range: must be ints in [0, {c.num_actions - 1}]",
+            )
+        # 1. Time advances before simulating; the action sets targets on frame 0.
+        time = state.time + 1 / c.policy_frequency
+        vehicles = apply_meta_action(state.vehicles, self.controlled, action, params, c)
+        vehicles, pairs = self._simulate(vehicles, params)
+        if self.checked:
+            checkify.check(
+                pairs <= self.max_collision_pairs,
+                f"more than {self.max_collision_pairs} vehicle pairs passed the "
+                "collision pre-check in one frame; some were not tested",
+            )
+        state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
+        obs = self.observe(state)
+        components = reward_components(vehicles, self.controlled, params, c.lanes_count)
+        reward = combine_rewards(components, params)
+        on_road = is_on_road(
+            vehicles.position[self.controlled], vehicles.lane_index[self.controlled]
+        )
+        crashed = vehicles.crashed[self.controlled]
+        terminated = crashed | (params.offroad_terminal & ~on_road)
+        time_up = time >= params.duration
+        mode = c.multi_agent_termination
+        episode_terminated = {
+            "agent_0": terminated[0],
+            "any": jnp.any(terminated),
+            "all": jnp.all(terminated),
+        }[mode]
+        truncated = time_up | (episode_terminated & ~terminated)
+        info = {
+            "speed": vehicles.speed[self.controlled],
+            "crashed": crashed,
+            "on_road": on_road,
+            "rewards": components,
+            "episode_terminated": episode_terminated,
+            "done": episode_terminated | time_up,
+            "collision_pairs": pairs,
+        }
+        if not self.multi_agent:
+            reward, terminated, truncated = reward[0], terminated[0], truncated[0]
+            info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
+        return obs, state, reward, terminated, truncated, info
+
+    # ------------------------------------------------------------------ jitted API
+    @functools.partial(jax.jit, static_argnames=("self",))
+    def reset(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
+        """Sample a new episode."""
+        return self.reset_env(key, params)
+
+    def step(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs."""
+        if self.checked:
+            err, out = self._checked_step(key, state, action, params)
+            err.throw()
+            return out
+        return self._step(key, state, action, params)
+
+    @functools.partial(jax.jit, static_argnames=("self",))
+    def _step(self, key, state, action, params):
+        return self.step_auto_reset(key, state, action, params)
+
+    @functools.partial(jax.jit, static_argnames=("self",))
+    def _checked_step(self, key, state, action, params):
+        return checkify.checkify(self.step_auto_reset)(key, state, action, params)
+
+    def step_auto_reset(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """Un-jitted `step`, for use inside the caller's own jit/vmap/scan."""
+        key_step, key_reset = jax.random.split(key)
+        obs_st, state_st, reward, terminated, truncated, info = self.step_env(
+            key_step, state, action, params
+        )
+        obs_re, state_re = self.reset_env(key_reset, params)
+        done = info["done"]
+        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
+        obs = jnp.where(done, obs_re, obs_st)
+        info["final_observation"] = obs_st
+        return obs, state, reward, terminated, truncated, info

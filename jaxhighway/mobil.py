@@ -1,0 +1,166 @@
+"""MOBIL lane changes and the IDM vehicles' `act`. Port of
+highway_env/vehicle/behavior.py::IDMVehicle.act, change_lane_policy and mobil
+(highway-env 1.12.1)."""
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from jaxhighway.controller import steering_control
+from jaxhighway.idm import desired_gap, pair_acceleration
+from jaxhighway.neighbours import neighbour_vehicles
+from jaxhighway.params import EnvParams
+from jaxhighway.road import is_reachable_from, local_coordinates
+from jaxhighway.types import Vehicles
+
+
+def mobil(
+    vehicles: Vehicles,
+    candidate_front: Array,
+    candidate_rear: Array,
+    old_front: Array,
+    old_rear: Array,
+    params: EnvParams,
+) -> Array:
+    """Whether MOBIL recommends that each vehicle moves to its candidate lane.
+
+    Args:
+        vehicles: the state.
+        candidate_front, candidate_rear: (num_vehicles,) neighbours on the candidate lane.
+        old_front, old_rear: (num_vehicles,) neighbours on the current lane.
+        params: env params.
+
+    Returns:
+        (num_vehicles,) bool.
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil
+    """
+    me = jnp.arange(vehicles.speed.shape[0], dtype=jnp.int32)
+    m = params.mobil
+    new_following_a = pair_acceleration(vehicles, me, candidate_rear, candidate_front, params)
+    new_following_pred_a = pair_acceleration(vehicles, me, candidate_rear, me, params)
+    safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
+    self_pred_a = pair_acceleration(vehicles, me, me, candidate_front, params)
+    self_a = pair_acceleration(vehicles, me, me, old_front, params)
+    old_following_a = pair_acceleration(vehicles, me, old_rear, me, params)
+    old_following_pred_a = pair_acceleration(vehicles, me, old_rear, old_front, params)
+    jerk = self_pred_a - self_a + m.politeness * (
+        new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
+    )
+    return safe & ~(jerk < m.lane_change_min_acc_gain)
+
+
+def abort_lane_changes(
+    vehicles: Vehicles, mid_change: Array, started_target: Array, params: EnvParams
+) -> Array:
+    """Which mid-change vehicles abort, resolving highway-env's sequential act loop.
+
+    Vehicle i (mid-change) aborts if some other vehicle j, not on i's target lane, also
+    targets it and is ahead of i by 0 < d < desired_gap(i, j). Vehicles j < i have
+    already acted this frame (their new target counts), vehicles j > i have not (their
+    old target counts). Since an aborted vehicle can never cause an abort, the lower-
+    triangular dependency is solved exactly by a fixed-point iteration that converges in
+    at most (longest abort chain + 1) rounds.
+
+    Args:
+        vehicles: the state before act (targets are the old targets).
+        mid_change: (num_vehicles,) bool, acting IDM vehicles with lane != target.
+        started_target: (num_vehicles,) int, the post-act target of vehicles that are not
+            mid-change (MOBIL result, or unchanged).
+        params: env params.
+
+    Returns:
+        (num_vehicles,) bool abort flags.
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.change_lane_policy
+    """
+    n = vehicles.speed.shape[0]
+    slots = jnp.arange(n)
+    lane, target = vehicles.lane_index, vehicles.target_lane_index
+    direction = vehicles.direction
+    velocity = vehicles.speed[:, None] * direction
+    # (num_vehicles, num_vehicles): predicate of pair (i, j) apart from j's target.
+    d = vehicles.position[None, :, 0] - vehicles.position[:, None, 0]
+    d_star = desired_gap(
+        vehicles.speed[:, None], velocity[:, None], direction[:, None], velocity[None], params.idm
+    )
+    pair = (
+        (slots[:, None] != slots[None, :])
+        & (lane[None, :] != target[:, None])
+        & (0 < d)
+        & (d < d_star)
+        & mid_change[:, None]
+    )
+    earlier = slots[None, :] < slots[:, None]
+    # Targets of j as seen by i, when j does not abort.
+    seen_if_kept = jnp.where(earlier & ~mid_change[None, :], started_target[None, :], target[None, :])
+    static_hit = pair & (seen_if_kept == target[:, None])
+    # An earlier mid-change j that aborts shows its lane, which never equals i's target.
+    can_flip = static_hit & earlier & mid_change[None, :]
+
+    def body(carry):
+        abort, _ = carry
+        new = jnp.any(static_hit & ~(can_flip & abort[None, :]), axis=1)
+        return new, jnp.any(new != abort)
+
+    abort0 = jnp.any(static_hit & ~can_flip, axis=1)
+    abort, _ = jax.lax.while_loop(lambda c: c[1], body, (abort0, jnp.array(True)))
+    return abort
+
+
+@jax.named_scope("mobil.idm_act")
+def idm_act(vehicles: Vehicles, params: EnvParams, lanes_count: int) -> tuple[Vehicles, Array, Array]:
+    """IDM/MOBIL decisions and low-level commands of the traffic for one frame.
+
+    Controlled vehicles are passed through (their targets and timers untouched); their
+    command is computed by the caller.
+
+    Args:
+        vehicles: state after the frame's controlled-vehicle action.
+        params: env params.
+        lanes_count: number of lanes (static).
+
+    Returns:
+        (vehicles with new targets and timers, steering (num_vehicles,) [rad],
+        acceleration (num_vehicles,) [m/s2]) for the IDM vehicles.
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.act
+    """
+    v = vehicles
+    acting = ~v.is_controlled & ~v.crashed
+    lane = v.lane_index
+    mid_change = acting & (lane != v.target_lane_index)
+
+    # 1. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
+    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
+    old_front, old_rear = neighbour_vehicles(v.position, lane)
+    new_target = v.target_lane_index
+    for side in (-1, 1):
+        candidate = lane + side
+        exists = (candidate >= 0) & (candidate < lanes_count)
+        s, r = local_coordinates(v.position, candidate)
+        cand_front, cand_rear = neighbour_vehicles(v.position, jnp.clip(candidate, 0, lanes_count - 1))
+        change = (
+            fire
+            & exists
+            & is_reachable_from(s, r)
+            & ~(jnp.abs(v.speed) < 1)
+            & mobil(v, cand_front, cand_rear, old_front, old_rear, params)
+        )
+        new_target = jnp.where(change, candidate, new_target)
+    timer = jnp.where(fire, 0.0, v.timer)
+
+    # 2. Mid-change abort rule, resolved in list order.
+    abort = abort_lane_changes(v, mid_change, new_target, params)
+    new_target = jnp.where(abort, lane, new_target)
+
+    # 3. Commands: steer to the target; IDM on the current lane, and on the target lane
+    # while changing.
+    me = jnp.arange(v.speed.shape[0], dtype=jnp.int32)
+    steering = steering_control(v.position, v.heading, v.speed, new_target)
+    acc = pair_acceleration(v, me, me, old_front, params)
+    target_front, _ = neighbour_vehicles(v.position, new_target)
+    acc_target = pair_acceleration(v, me, me, target_front, params)
+    acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
+    acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
+    return v.replace(target_lane_index=new_target.astype(jnp.int32), timer=timer), steering, acc

@@ -1,0 +1,120 @@
+"""Kinematics observation. Port of highway_env/envs/common/observation.py::
+KinematicObservation and highway_env/road/road.py::Road.close_objects_to (highway-env 1.12.1)."""
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+from jaxhighway.constants import LANE_WIDTH, LENGTH, MAX_SPEED, PERCEPTION_DISTANCE
+from jaxhighway.params import EnvConfig
+from jaxhighway.road import local_coordinates
+from jaxhighway.types import Vehicles
+from jaxhighway.utils import lmap, wrap_to_pi
+
+RELATIVE_FEATURES = ("x", "y", "vx", "vy")
+
+
+def feature_table(vehicles: Vehicles, observe_intentions: bool) -> dict[str, Array]:
+    """Every Kinematics feature of every vehicle, absolute, (num_vehicles,) each.
+
+    Source: highway_env/vehicle/kinematics.py::Vehicle.to_dict
+    """
+    v = vehicles
+    direction = v.direction
+    velocity = v.speed[:, None] * direction
+    s, r = local_coordinates(v.position, v.lane_index)
+    zeros = jnp.zeros_like(v.speed)
+    # No route on the highway: the destination is the vehicle's own position, so the
+    # destination direction is 0 whether or not intentions are observed.
+    del observe_intentions
+    return {
+        "presence": jnp.ones_like(v.speed),
+        "x": v.position[:, 0],
+        "y": v.position[:, 1],
+        "vx": velocity[:, 0],
+        "vy": velocity[:, 1],
+        "heading": v.heading,
+        "cos_h": direction[:, 0],
+        "sin_h": direction[:, 1],
+        "cos_d": zeros,
+        "sin_d": zeros,
+        "long_off": s,
+        "lat_off": r,
+        "ang_off": wrap_to_pi(v.heading),
+    }
+
+
+def features_range(config: EnvConfig) -> dict[str, tuple[float, float]]:
+    """Normalisation ranges: the configured ones, or highway-env's lazy defaults.
+
+    Source: highway_env/envs/common/observation.py::KinematicObservation.normalize_obs
+    """
+    if config.features_range is not None:
+        return {name: (lo, hi) for name, lo, hi in config.features_range}
+    y = LANE_WIDTH * config.lanes_count
+    return {
+        "x": (-5.0 * MAX_SPEED, 5.0 * MAX_SPEED),
+        "y": (-y, y),
+        "vx": (-2 * MAX_SPEED, 2 * MAX_SPEED),
+        "vy": (-2 * MAX_SPEED, 2 * MAX_SPEED),
+    }
+
+
+@jax.named_scope("observations.observe_kinematics")
+def observe_kinematics(vehicles: Vehicles, observer: Array, config: EnvConfig) -> Array:
+    """Kinematics observation of one observer, (obs_vehicles, num_features) float32.
+
+    Row 0 is the observer in absolute coordinates; then up to obs_vehicles - 1 vehicles
+    within 200 m (and, unless see_behind, less than 10 m behind), sorted by |dx| with a
+    stable sort, relative to the observer unless `absolute`; normalised, clipped, and
+    zero-padded.
+
+    Args:
+        vehicles: the state.
+        observer: () int slot of the observing vehicle.
+        config: static config.
+
+    Source: highway_env/envs/common/observation.py::KinematicObservation.observe
+    """
+    n = vehicles.speed.shape[0]
+    count = config.obs_vehicles_count - 1
+    table = feature_table(vehicles, config.observe_intentions)
+    feats = jnp.stack([table[f] for f in config.obs_features], axis=-1)  # (N, F)
+    me = feats[observer]
+    # 1. Close vehicles in highway-env's order.
+    delta = vehicles.position - vehicles.position[observer]
+    dist = jnp.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
+    dx = delta[:, 0]
+    close = (dist < PERCEPTION_DISTANCE) & (jnp.arange(n) != observer)
+    if not config.see_behind:
+        close = close & (-2 * LENGTH < dx)
+    key = jnp.where(close, jnp.abs(dx), jnp.inf)
+    kept = min(count, n)
+    order = jnp.argsort(key, stable=True)[:kept]
+    present = close[order]
+    others = feats[order]
+    if not config.absolute:
+        offset = jnp.stack(
+            [me[i] if f in RELATIVE_FEATURES else jnp.zeros_like(me[i])
+             for i, f in enumerate(config.obs_features)]
+        )  # fmt: skip
+        others = others - offset
+    obs = jnp.concatenate([me[None], others], axis=0)
+    # 2. Normalise and clip the ranged features; padded rows stay exactly zero.
+    if config.normalize:
+        ranges = features_range(config)
+        cols = []
+        for i, f in enumerate(config.obs_features):
+            col = obs[:, i]
+            if f in ranges:
+                col = lmap(col, ranges[f], (-1, 1))
+                if config.clip:
+                    col = jnp.clip(col, -1, 1)
+            cols.append(col)
+        obs = jnp.stack(cols, axis=-1)
+    row_present = jnp.concatenate([jnp.ones((1,), bool), present])
+    obs = jnp.where(row_present[:, None], obs, 0.0)
+    if kept < count:
+        pad = jnp.zeros((count - kept, obs.shape[1]), obs.dtype)
+        obs = jnp.concatenate([obs, pad], axis=0)
+    return obs.astype(jnp.float32)

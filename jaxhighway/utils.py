@@ -1,0 +1,34 @@
+"""Elementwise helpers. Port of highway_env/utils.py (highway-env 1.12.1)."""
+
+import jax
+import jax.numpy as jnp
+from jax import Array
+
+
+def float_dtype() -> jnp.dtype:
+    """The simulator's float dtype: float64 when `jax_enable_x64` is on, else float32."""
+    return jax.dtypes.canonicalize_dtype(jnp.float64)
+
+
+def lmap(v: Array, x: tuple, y: tuple) -> Array:
+    """Linear map of `v` from range `x` to range `y`, in highway-env's operation order.
+
+    Source: highway_env/utils.py::lmap
+    """
+    return y[0] + (v - x[0]) * (y[1] - y[0]) / (x[1] - x[0])
+
+
+def not_zero(x: Array, eps: float = 1e-2) -> Array:
+    """`x` if |x| > eps, else +eps (x >= 0) or -eps (x < 0).
+
+    Source: highway_env/utils.py::not_zero
+    """
+    return jnp.where(jnp.abs(x) > eps, x, jnp.where(x >= 0, eps, -eps).astype(x.dtype))
+
+
+def wrap_to_pi(x: Array) -> Array:
+    """Wrap an angle to [-pi, pi) with a floor modulo.
+
+    Source: highway_env/utils.py::wrap_to_pi
+    """
+    return jnp.mod(x + jnp.pi, 2 * jnp.pi) - jnp.pi

@@ -1,0 +1,86 @@
+"""Read a highway-env env's full state into jaxhighway (env, params, state)."""
+
+from typing import Any
+
+import jax.numpy as jnp
+import numpy as np
+
+import jaxhighway
+from jaxhighway.env import HighwayEnv
+from jaxhighway.params import EnvParams
+from jaxhighway.types import EnvState, Vehicles
+from jaxhighway.utils import float_dtype
+
+HIGHWAY_ENV_IDS = {"HighwayEnv": "highway-v0", "HighwayEnvFast": "highway-fast-v0"}
+
+
+def env_id_of(hw_env: Any) -> str:
+    """The jaxhighway env id matching a highway-env env instance."""
+    name = type(hw_env.unwrapped).__name__
+    if name not in HIGHWAY_ENV_IDS:
+        raise ValueError(f"unsupported highway-env class {name}; supported: {list(HIGHWAY_ENV_IDS)}")
+    return HIGHWAY_ENV_IDS[name]
+
+
+def user_config(hw_env: Any) -> dict:
+    """highway-env's resolved config, restricted to the keys jaxhighway accepts."""
+    cfg = dict(hw_env.unwrapped.config)
+    return cfg
+
+
+def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
+    """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree."""
+    from highway_env.vehicle.controller import MDPVehicle
+
+    u = hw_env.unwrapped
+    f = float_dtype()
+    rows = u.road.vehicles
+    controlled = {id(v) for v in u.controlled_vehicles}
+
+    def arr(values, dtype):
+        return jnp.asarray(np.asarray(values), dtype)
+
+    impacts = [v.impact if v.impact is not None else np.zeros(2) for v in rows]
+    return Vehicles(
+        position=arr([v.position for v in rows], f),
+        heading=arr([v.heading for v in rows], f),
+        speed=arr([v.speed for v in rows], f),
+        lane_index=arr([v.lane_index[2] for v in rows], jnp.int32),
+        target_lane_index=arr([v.target_lane_index[2] for v in rows], jnp.int32),
+        target_speed=arr([v.target_speed for v in rows], f),
+        speed_index=arr(
+            [int(v.speed_index) if isinstance(v, MDPVehicle) else 0 for v in rows], jnp.int32
+        ),
+        timer=arr([getattr(v, "timer", 0.0) if id(v) not in controlled else 0.0 for v in rows], f),
+        delta=arr([getattr(v, "DELTA", 0.0) if id(v) not in controlled else 0.0 for v in rows], f),
+        crashed=arr([v.crashed for v in rows], bool),
+        impact=arr(impacts, f),
+        has_impact=arr([v.impact is not None for v in rows], bool),
+        check_collisions=arr([v.check_collisions for v in rows], bool),
+        is_controlled=arr([id(v) in controlled for v in rows], bool),
+    )
+
+
+def from_highway_env(hw_env: Any, checked: bool = False) -> tuple[HighwayEnv, EnvParams, EnvState]:
+    """Build the jaxhighway env, params and state that mirror a highway-env env.
+
+    Works after `reset` or mid-episode. Vehicles are in `road.vehicles` order, so
+    `env.step_env(key, state, action, params)` and `hw_env.step(action)` describe the
+    same transition.
+
+    Raises:
+        ValueError: if the controlled vehicles are not at the slots jaxhighway's spawn
+            layout puts them (interleaved creation order).
+    """
+    u = hw_env.unwrapped
+    env, params = jaxhighway.make(env_id_of(hw_env), user_config(hw_env), checked=checked)
+    vehicles = vehicles_from_highway_env(hw_env)
+    slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
+    if tuple(slots) != tuple(env.controlled):
+        raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")
+    state = EnvState(
+        vehicles=vehicles,
+        time=jnp.asarray(u.time, float_dtype()),
+        steps=jnp.asarray(u.steps, jnp.int32),
+    )
+    return env, params, state
