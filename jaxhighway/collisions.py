@@ -85,42 +85,60 @@ def polygons_intersecting(
 
 
 @jax.named_scope("collisions.handle_collisions")
-def handle_collisions(vehicles: Vehicles, dt: float, max_pairs: int) -> tuple[Vehicles, Array]:
+def handle_collisions(
+    vehicles: Vehicles, order: Array, dt: float, window: int, max_pairs: int
+) -> tuple[Vehicles, Array]:
     """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
 
     A pair is tested if either vehicle checks collisions and it passes the spherical
-    pre-check (which uses the lower slot's signed speed). Of the pairs that pass, at most
-    `max_pairs` (the lowest (i, j) in loop order) run the exact SAT test; the number that
-    passed is returned so callers can detect an overflow.
+    pre-check ‖p_j - p_i‖ <= diagonal + speed_i dt (the lower slot's signed speed). Only
+    pairs within `window` positions of each other in x order can pass unless vehicles
+    are packed densely; of the pairs that pass, up to `max_pairs` run the exact SAT test.
+    The returned overflow flag is True when either bound may have dropped a pair.
 
     Args:
         vehicles: state after the kinematic step.
+        order: (num_vehicles,) slots sorted by x (see `neighbours.resort`).
         dt: integration step [s].
+        window: static number of x-order successors paired with each vehicle.
         max_pairs: static bound on SAT tests per frame.
 
     Returns:
-        (vehicles with `crashed`, `impact`, `has_impact` updated, number of pairs that
-        passed the pre-check ()).
+        (vehicles with `crashed`, `impact`, `has_impact` updated, overflow () bool).
 
     Source: highway_env/vehicle/objects.py::RoadObject.handle_collisions
     """
     v = vehicles
     n = v.speed.shape[0]
-    slots = jnp.arange(n)
-    # 1. Pre-check on all pairs, (num_vehicles, num_vehicles).
-    delta = v.position[None, :, :] - v.position[:, None, :]
+    window = min(window, n - 1)
+    if window < 1:
+        return v, jnp.zeros((), bool)
+    # 1. Candidate pairs: each sorted position with its `window` successors, (n, window).
+    xs = v.position[order, 0]
+    succ = jnp.arange(n)[:, None] + jnp.arange(1, window + 1)[None, :]
+    in_range = succ < n
+    a, b = order[:, None], order[jnp.minimum(succ, n - 1)]
+    pi, pj = jnp.minimum(a, b), jnp.maximum(a, b)
+    delta = v.position[pj] - v.position[pi]
     dist = jnp.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
-    near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + v.speed[:, None] * dt)
-    tested = (
-        (slots[:, None] < slots[None, :])
-        & (v.check_collisions[:, None] | v.check_collisions[None, :])
-        & near
-    )
-    num_candidates = jnp.sum(tested)
-    # 2. Compact the candidate pairs (row-major = highway-env's loop order).
-    flat = jnp.nonzero(tested.reshape(-1), size=max_pairs, fill_value=0)[0]
-    valid = jnp.arange(max_pairs) < num_candidates
-    pi, pj = flat // n, flat % n
+    near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + v.speed[pi] * dt)
+    tested = in_range & near & (v.check_collisions[pi] | v.check_collisions[pj])
+    # A pair beyond the window can pass the pre-check only if the window spans less than
+    # the largest pre-check radius.
+    reach = DIAGONAL + jnp.maximum(jnp.max(v.speed), 0) * dt
+    beyond = jnp.arange(n) + window + 1 < n
+    span = xs[jnp.minimum(jnp.arange(n) + window + 1, n - 1)] - xs
+    overflow = jnp.any(beyond & ~(span > reach))
+    # 2. Compact the tested pairs into max_pairs slots.
+    tested, pi, pj = tested.reshape(-1), pi.reshape(-1), pj.reshape(-1)
+    rank = jnp.cumsum(tested.astype(jnp.int32)) - 1
+    overflow = overflow | (rank[-1] >= max_pairs)
+    dest = jnp.where(tested & (rank < max_pairs), rank, max_pairs)
+    pick = jnp.full(max_pairs + 1, -1, jnp.int32).at[dest].set(
+        jnp.arange(tested.shape[0], dtype=jnp.int32), mode="drop"
+    )[:max_pairs]
+    valid = pick >= 0
+    pi, pj = pi[jnp.maximum(pick, 0)], pj[jnp.maximum(pick, 0)]
     corners = rect_corners(v.position, v.heading)
     disp = v.velocity * dt
     inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj])
@@ -138,7 +156,8 @@ def handle_collisions(vehicles: Vehicles, dt: float, max_pairs: int) -> tuple[Ve
     has_upper, has_lower = last_upper >= 0, last_lower >= 0
     impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
     vehicles = v.replace(
-        crashed=crashed, impact=jnp.where((has_upper | has_lower)[:, None], impact, v.impact),
+        crashed=crashed,
+        impact=jnp.where((has_upper | has_lower)[:, None], impact, v.impact),
         has_impact=v.has_impact | has_upper | has_lower,
     )
-    return vehicles, num_candidates
+    return vehicles, overflow

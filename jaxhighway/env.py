@@ -16,6 +16,7 @@ from jaxhighway.collisions import handle_collisions
 from jaxhighway.controller import speed_control, steering_control
 from jaxhighway.kinematics import step_kinematics
 from jaxhighway.mobil import idm_act
+from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
@@ -53,7 +54,10 @@ class HighwayEnv:
         self.config = resolved
         self.checked = checked
         self.controlled = np.asarray(config.controlled_index, np.int32)
-        self.max_collision_pairs = max(16, 2 * config.num_vehicles)
+        # Bounds of the collision broad phase (exceeding them is reported, see
+        # `collisions.handle_collisions`).
+        self.collision_window = 8
+        self.max_collision_pairs = 16
 
     # ------------------------------------------------------------------ spaces
     @property
@@ -100,9 +104,11 @@ class HighwayEnv:
         c = self.env_config
         dt = c.dt
 
-        def frame(v: Vehicles, _):
+        def frame(carry, _):
+            v, order = carry
+            index = neighbour_index(v.position, order, c.lanes_count)
             # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
-            v, idm_steering, idm_acc = idm_act(v, params, c.lanes_count)
+            v, idm_steering, idm_acc = idm_act(v, index, params, c.lanes_count)
             steering = jnp.where(
                 v.is_controlled,
                 steering_control(v.position, v.heading, v.speed, v.target_lane_index),
@@ -112,11 +118,15 @@ class HighwayEnv:
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
             v = step_kinematics(v, steering, acc, dt, c.lanes_count)
-            v, pairs = handle_collisions(v, dt, self.max_collision_pairs)
-            return v, pairs
+            order = resort(v.position[:, 0], order)
+            v, overflow = handle_collisions(
+                v, order, dt, self.collision_window, self.max_collision_pairs
+            )
+            return (v, order), overflow
 
-        vehicles, pairs = jax.lax.scan(frame, vehicles, None, length=c.n_frames)
-        return vehicles, jnp.max(pairs)
+        carry = (vehicles, initial_order(vehicles.position[:, 0]))
+        (vehicles, _), overflow = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        return vehicles, jnp.any(overflow)
 
     def step_env(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
@@ -134,12 +144,12 @@ class HighwayEnv:
         # 1. Time advances before simulating; the action sets targets on frame 0.
         time = state.time + 1 / c.policy_frequency
         vehicles = apply_meta_action(state.vehicles, self.controlled, action, params, c)
-        vehicles, pairs = self._simulate(vehicles, params)
+        vehicles, overflow = self._simulate(vehicles, params)
         if self.checked:
             checkify.check(
-                pairs <= self.max_collision_pairs,
-                f"more than {self.max_collision_pairs} vehicle pairs passed the "
-                "collision pre-check in one frame; some were not tested",
+                ~overflow,
+                "collision broad phase overflow: vehicles packed so densely that some "
+                "pairs may not have been tested (see collisions.handle_collisions)",
             )
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state)
@@ -165,7 +175,7 @@ class HighwayEnv:
             "rewards": components,
             "episode_terminated": episode_terminated,
             "done": episode_terminated | time_up,
-            "collision_pairs": pairs,
+            "collision_overflow": overflow,
         }
         if not self.multi_agent:
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]

@@ -8,7 +8,7 @@ from jax import Array
 
 from jaxhighway.controller import steering_control
 from jaxhighway.idm import desired_gap, pair_acceleration
-from jaxhighway.neighbours import neighbour_vehicles
+from jaxhighway.neighbours import NeighbourIndex, neighbour_vehicles
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_reachable_from, local_coordinates
 from jaxhighway.types import Vehicles
@@ -109,7 +109,9 @@ def abort_lane_changes(
 
 
 @jax.named_scope("mobil.idm_act")
-def idm_act(vehicles: Vehicles, params: EnvParams, lanes_count: int) -> tuple[Vehicles, Array, Array]:
+def idm_act(
+    vehicles: Vehicles, index: NeighbourIndex, params: EnvParams, lanes_count: int
+) -> tuple[Vehicles, Array, Array]:
     """IDM/MOBIL decisions and low-level commands of the traffic for one frame.
 
     Controlled vehicles are passed through (their targets and timers untouched); their
@@ -117,6 +119,7 @@ def idm_act(vehicles: Vehicles, params: EnvParams, lanes_count: int) -> tuple[Ve
 
     Args:
         vehicles: state after the frame's controlled-vehicle action.
+        index: sorted view of the current positions.
         params: env params.
         lanes_count: number of lanes (static).
 
@@ -133,13 +136,13 @@ def idm_act(vehicles: Vehicles, params: EnvParams, lanes_count: int) -> tuple[Ve
 
     # 1. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
-    old_front, old_rear = neighbour_vehicles(v.position, lane)
+    old_front, old_rear = neighbour_vehicles(index, lane)
     new_target = v.target_lane_index
     for side in (-1, 1):
         candidate = lane + side
         exists = (candidate >= 0) & (candidate < lanes_count)
         s, r = local_coordinates(v.position, candidate)
-        cand_front, cand_rear = neighbour_vehicles(v.position, jnp.clip(candidate, 0, lanes_count - 1))
+        cand_front, cand_rear = neighbour_vehicles(index, jnp.clip(candidate, 0, lanes_count - 1))
         change = (
             fire
             & exists
@@ -159,7 +162,7 @@ def idm_act(vehicles: Vehicles, params: EnvParams, lanes_count: int) -> tuple[Ve
     me = jnp.arange(v.speed.shape[0], dtype=jnp.int32)
     steering = steering_control(v.position, v.heading, v.speed, new_target)
     acc = pair_acceleration(v, me, me, old_front, params)
-    target_front, _ = neighbour_vehicles(v.position, new_target)
+    target_front, _ = neighbour_vehicles(index, new_target)
     acc_target = pair_acceleration(v, me, me, target_front, params)
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
