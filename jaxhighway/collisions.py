@@ -113,32 +113,44 @@ def handle_collisions(
     window = min(window, n - 1)
     if window < 1:
         return v, jnp.zeros((), bool)
-    # 1. Candidate pairs: each sorted position with its `window` successors, (n, window).
-    xs = v.position[order, 0]
-    succ = jnp.arange(n)[:, None] + jnp.arange(1, window + 1)[None, :]
-    in_range = succ < n
-    a, b = order[:, None], order[jnp.minimum(succ, n - 1)]
-    pi, pj = jnp.minimum(a, b), jnp.maximum(a, b)
-    delta = v.position[pj] - v.position[pi]
-    dist = jnp.sqrt(delta[..., 0] * delta[..., 0] + delta[..., 1] * delta[..., 1])
-    near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + v.speed[pi] * dt)
-    tested = in_range & near & (v.check_collisions[pi] | v.check_collisions[pj])
+    # 1. Candidate pairs: each sorted position p with its successors p + 1 .. p + window,
+    # built from shifted slices of the sorted fields (no gathers), (window, n).
+    def shifted(a, k, fill):
+        return jnp.concatenate([a[k:], jnp.full((k, *a.shape[1:]), fill, a.dtype)])
+
+    sorted_pos, sorted_speed = v.position[order], v.speed[order]
+    sorted_check = v.check_collisions[order]
+    xs = sorted_pos[:, 0]
+    rows = []
+    for k in range(1, window + 1):
+        other = shifted(order, k, -1)
+        lower_first = order < other
+        delta = shifted(sorted_pos, k, 0) - sorted_pos
+        dist = jnp.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
+        speed_lower = jnp.where(lower_first, sorted_speed, shifted(sorted_speed, k, 0))
+        near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
+        check = sorted_check | shifted(sorted_check, k, False)
+        rows.append((other >= 0) & near & check)
+    tested = jnp.stack(rows)  # (window, n)
     # A pair beyond the window can pass the pre-check only if the window spans less than
     # the largest pre-check radius.
     reach = DIAGONAL + jnp.maximum(jnp.max(v.speed), 0) * dt
-    beyond = jnp.arange(n) + window + 1 < n
-    span = xs[jnp.minimum(jnp.arange(n) + window + 1, n - 1)] - xs
-    overflow = jnp.any(beyond & ~(span > reach))
-    # 2. Compact the tested pairs into max_pairs slots.
-    tested, pi, pj = tested.reshape(-1), pi.reshape(-1), pj.reshape(-1)
-    rank = jnp.cumsum(tested.astype(jnp.int32)) - 1
-    overflow = overflow | (rank[-1] >= max_pairs)
-    dest = jnp.where(tested & (rank < max_pairs), rank, max_pairs)
-    pick = jnp.full(max_pairs + 1, -1, jnp.int32).at[dest].set(
-        jnp.arange(tested.shape[0], dtype=jnp.int32), mode="drop"
-    )[:max_pairs]
-    valid = pick >= 0
-    pi, pj = pi[jnp.maximum(pick, 0)], pj[jnp.maximum(pick, 0)]
+    span = shifted(xs, window + 1, jnp.inf) - xs
+    overflow = jnp.any(~(span > reach))
+    # 2. Compact the tested pairs into max_pairs slots: the q-th tested pair is the first
+    # index where the running count reaches q + 1.
+    flat = tested.reshape(-1)
+    count = jnp.cumsum(flat.astype(jnp.int32))
+    overflow = overflow | (count[-1] > max_pairs)
+    pick = jnp.searchsorted(
+        count, jnp.arange(1, max_pairs + 1, dtype=jnp.int32), side="left",
+        method="scan_unrolled",
+    )
+    valid = pick < flat.shape[0]
+    pick = jnp.minimum(pick, flat.shape[0] - 1)
+    k, p = pick // n + 1, pick % n
+    a, b = order[p], order[jnp.minimum(p + k, n - 1)]
+    pi, pj = jnp.minimum(a, b), jnp.maximum(a, b)
     corners = rect_corners(v.position, v.heading)
     disp = v.velocity * dt
     inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj])

@@ -108,12 +108,8 @@ class HighwayEnv:
             v, order = carry
             index = neighbour_index(v.position, order, c.lanes_count)
             # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
-            v, idm_steering, idm_acc = idm_act(v, index, params, c.lanes_count)
-            steering = jnp.where(
-                v.is_controlled,
-                steering_control(v.position, v.heading, v.speed, v.target_lane_index),
-                idm_steering,
-            )
+            v, idm_acc = idm_act(v, index, params, c.lanes_count)
+            steering = steering_control(v.position, v.heading, v.speed, v.target_lane_index)
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))

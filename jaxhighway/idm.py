@@ -61,36 +61,50 @@ def idm_acceleration(
     return jnp.where(has_front, acc - interaction, acc)
 
 
-@jax.named_scope("idm.pair_acceleration")
-def pair_acceleration(
-    vehicles: Vehicles, decider: Array, ego: Array, front: Array, params: EnvParams
-) -> Array:
-    """IDM acceleration that vehicle `decider` predicts for `ego` behind `front`.
+# Columns of the per-vehicle table that IDM reads about egos and front vehicles.
+X, SPEED, RATIO, VX, VY, COS, SIN = range(7)
 
-    Args:
-        vehicles: the state.
-        decider: (...,) int slots of the deciding IDM vehicles (their delta is used).
-        ego: (...,) int slots of the egos, -1 for none (acceleration 0).
-        front: (...,) int slots of the front vehicles, -1 for none (free road).
-        params: env params.
 
-    Returns:
-        (...,) [m/s2].
+def idm_table(vehicles: Vehicles, params: EnvParams) -> Array:
+    """(num_vehicles, 7) rows [x, speed, speed ratio, vx, vy, cos h, sin h] for IDM.
+
+    The speed ratio max(v, 0) / |not_zero(v0)| uses each vehicle's target speed clipped
+    to the speed limit. Gathering whole rows once per neighbour set is much cheaper on
+    XLA:CPU than gathering each field per query.
     """
-    direction = vehicles.direction
-    velocity = vehicles.speed[:, None] * direction
-    e = jnp.maximum(ego, 0)
-    f = jnp.maximum(front, 0)
-    acc = idm_acceleration(
-        vehicles.delta[decider],
-        vehicles.speed[e],
-        vehicles.target_speed[e],
-        vehicles.position[e, 0],
-        velocity[e],
-        direction[e],
-        front >= 0,
-        vehicles.position[f, 0],
-        velocity[f],
-        params,
+    v = vehicles
+    target = jnp.clip(v.target_speed, 0, params.speed_limit)
+    ratio = jnp.maximum(v.speed, 0) / jnp.abs(not_zero(target))
+    c, s = jnp.cos(v.heading), jnp.sin(v.heading)
+    return jnp.stack([v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s], -1)
+
+
+def free_road_term(ratio: Array, delta: Array, params: EnvParams) -> Array:
+    """a (1 - ratio^delta) [m/s2], the IDM acceleration without a front vehicle."""
+    return params.idm.comfort_acc_max * (1 - jnp.power(ratio, delta))
+
+
+def interaction_term(ego: Array, front: Array, params: EnvParams) -> Array:
+    """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows (..., 7)."""
+    idm = params.idm
+    gap = desired_gap(
+        ego[..., SPEED], ego[..., VX:VY + 1], ego[..., COS:SIN + 1], front[..., VX:VY + 1], idm
     )
-    return jnp.where(ego >= 0, acc, 0.0)
+    d = front[..., X] - ego[..., X]
+    return idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
+
+
+def rows(table: Array, slots: Array) -> Array:
+    """Rows of `table` at `slots` (-1 gives row 0; mask it with `slots >= 0`)."""
+    return table[jnp.maximum(slots, 0)]
+
+
+def acceleration(
+    free: Array, ego: Array, front: Array, has_ego: Array, has_front: Array, params: EnvParams
+) -> Array:
+    """IDM acceleration from a precomputed free-road term and ego/front rows (...,).
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
+    """
+    acc = jnp.where(has_front, free - interaction_term(ego, front, params), free)
+    return jnp.where(has_ego, acc, 0.0)

@@ -6,8 +6,14 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
-from jaxhighway.controller import steering_control
-from jaxhighway.idm import desired_gap, pair_acceleration
+from jaxhighway.idm import (
+    RATIO,
+    acceleration,
+    desired_gap,
+    free_road_term,
+    idm_table,
+    rows,
+)
 from jaxhighway.neighbours import NeighbourIndex, neighbour_vehicles
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_reachable_from, local_coordinates
@@ -15,19 +21,23 @@ from jaxhighway.types import Vehicles
 
 
 def mobil(
-    vehicles: Vehicles,
-    candidate_front: Array,
-    candidate_rear: Array,
-    old_front: Array,
-    old_rear: Array,
+    table: Array,
+    self_free: Array,
+    delta: Array,
+    candidate: tuple[Array, Array],
+    old: tuple[Array, Array],
     params: EnvParams,
 ) -> Array:
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
+    Every predicted acceleration uses the deciding vehicle's exponent `delta`.
+
     Args:
-        vehicles: the state.
-        candidate_front, candidate_rear: (num_vehicles,) neighbours on the candidate lane.
-        old_front, old_rear: (num_vehicles,) neighbours on the current lane.
+        table: (num_vehicles, 7) IDM rows (see `idm.idm_table`).
+        self_free: (num_vehicles,) free-road term of each vehicle.
+        delta: (num_vehicles,) IDM exponents of the deciding vehicles.
+        candidate: (front, rear) (num_vehicles,) neighbours on the candidate lane.
+        old: (front, rear) (num_vehicles,) neighbours on the current lane.
         params: env params.
 
     Returns:
@@ -35,15 +45,28 @@ def mobil(
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil
     """
-    me = jnp.arange(vehicles.speed.shape[0], dtype=jnp.int32)
     m = params.mobil
-    new_following_a = pair_acceleration(vehicles, me, candidate_rear, candidate_front, params)
-    new_following_pred_a = pair_acceleration(vehicles, me, candidate_rear, me, params)
+    me = table
+    new_pre, new_fol = candidate
+    old_pre, old_fol = old
+    new_pre_rows, new_fol_rows = rows(table, new_pre), rows(table, new_fol)
+    old_pre_rows, old_fol_rows = rows(table, old_pre), rows(table, old_fol)
+    has_new_pre, has_new_fol = new_pre >= 0, new_fol >= 0
+    has_old_pre, has_old_fol = old_pre >= 0, old_fol >= 0
+    yes = jnp.ones_like(has_new_pre)
+    new_fol_free = free_road_term(new_fol_rows[:, RATIO], delta, params)
+    old_fol_free = free_road_term(old_fol_rows[:, RATIO], delta, params)
+    new_following_a = acceleration(
+        new_fol_free, new_fol_rows, new_pre_rows, has_new_fol, has_new_pre, params
+    )
+    new_following_pred_a = acceleration(new_fol_free, new_fol_rows, me, has_new_fol, yes, params)
     safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
-    self_pred_a = pair_acceleration(vehicles, me, me, candidate_front, params)
-    self_a = pair_acceleration(vehicles, me, me, old_front, params)
-    old_following_a = pair_acceleration(vehicles, me, old_rear, me, params)
-    old_following_pred_a = pair_acceleration(vehicles, me, old_rear, old_front, params)
+    self_pred_a = acceleration(self_free, me, new_pre_rows, yes, has_new_pre, params)
+    self_a = acceleration(self_free, me, old_pre_rows, yes, has_old_pre, params)
+    old_following_a = acceleration(old_fol_free, old_fol_rows, me, has_old_fol, yes, params)
+    old_following_pred_a = acceleration(
+        old_fol_free, old_fol_rows, old_pre_rows, has_old_fol, has_old_pre, params
+    )
     jerk = self_pred_a - self_a + m.politeness * (
         new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
     )
@@ -111,11 +134,11 @@ def abort_lane_changes(
 @jax.named_scope("mobil.idm_act")
 def idm_act(
     vehicles: Vehicles, index: NeighbourIndex, params: EnvParams, lanes_count: int
-) -> tuple[Vehicles, Array, Array]:
-    """IDM/MOBIL decisions and low-level commands of the traffic for one frame.
+) -> tuple[Vehicles, Array]:
+    """IDM/MOBIL decisions and the IDM acceleration of the traffic for one frame.
 
-    Controlled vehicles are passed through (their targets and timers untouched); their
-    command is computed by the caller.
+    Controlled vehicles are passed through (their targets and timers untouched). The
+    steering command of every vehicle is `steering_control` towards its new target.
 
     Args:
         vehicles: state after the frame's controlled-vehicle action.
@@ -124,8 +147,8 @@ def idm_act(
         lanes_count: number of lanes (static).
 
     Returns:
-        (vehicles with new targets and timers, steering (num_vehicles,) [rad],
-        acceleration (num_vehicles,) [m/s2]) for the IDM vehicles.
+        (vehicles with new targets and timers, acceleration (num_vehicles,) [m/s2] for
+        the IDM vehicles).
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.act
     """
@@ -136,19 +159,21 @@ def idm_act(
 
     # 1. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
-    old_front, old_rear = neighbour_vehicles(index, lane)
+    table = idm_table(v, params)
+    self_free = free_road_term(table[:, RATIO], v.delta, params)
+    old = neighbour_vehicles(index, lane)
     new_target = v.target_lane_index
     for side in (-1, 1):
         candidate = lane + side
         exists = (candidate >= 0) & (candidate < lanes_count)
         s, r = local_coordinates(v.position, candidate)
-        cand_front, cand_rear = neighbour_vehicles(index, jnp.clip(candidate, 0, lanes_count - 1))
+        neighbours = neighbour_vehicles(index, jnp.clip(candidate, 0, lanes_count - 1))
         change = (
             fire
             & exists
             & is_reachable_from(s, r)
             & ~(jnp.abs(v.speed) < 1)
-            & mobil(v, cand_front, cand_rear, old_front, old_rear, params)
+            & mobil(table, self_free, v.delta, neighbours, old, params)
         )
         new_target = jnp.where(change, candidate, new_target)
     timer = jnp.where(fire, 0.0, v.timer)
@@ -157,13 +182,15 @@ def idm_act(
     abort = abort_lane_changes(v, mid_change, new_target, params)
     new_target = jnp.where(abort, lane, new_target)
 
-    # 3. Commands: steer to the target; IDM on the current lane, and on the target lane
-    # while changing.
-    me = jnp.arange(v.speed.shape[0], dtype=jnp.int32)
-    steering = steering_control(v.position, v.heading, v.speed, new_target)
-    acc = pair_acceleration(v, me, me, old_front, params)
+    # 3. IDM on the current lane, and on the target lane while changing.
+    yes = jnp.ones_like(acting)
+    old_front = old[0]
+    acc = acceleration(self_free, table, rows(table, old_front), yes, old_front >= 0, params)
     target_front, _ = neighbour_vehicles(index, new_target)
-    acc_target = pair_acceleration(v, me, me, target_front, params)
+    acc_target = acceleration(
+        self_free, table, rows(table, target_front), yes, target_front >= 0, params
+    )
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
-    return v.replace(target_lane_index=new_target.astype(jnp.int32), timer=timer), steering, acc
+    new_state = v.replace(target_lane_index=new_target.astype(jnp.int32), timer=timer)
+    return new_state, acc
