@@ -3,8 +3,18 @@
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.registration import make
+from jaxhighway.seeding import reset_from_highway_seed
 from jaxhighway.types import EnvState, Vehicles
 
 __version__ = "0.1.0"
 
-__all__ = ["EnvConfig", "EnvParams", "EnvState", "HighwayEnv", "Vehicles", "make", "__version__"]
+__all__ = [
+    "EnvConfig",
+    "EnvParams",
+    "EnvState",
+    "HighwayEnv",
+    "Vehicles",
+    "make",
+    "reset_from_highway_seed",
+    "__version__",
+]

@@ -59,6 +59,16 @@ class HighwayEnv:
         self.collision_window = 8
         self.max_collision_pairs = 16
 
+    def _key(self):
+        return (self.env_config, self.checked, self.collision_window, self.max_collision_pairs)
+
+    def __hash__(self) -> int:
+        # Equal configs share jit caches (`self` is a static argument).
+        return hash(self._key())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, HighwayEnv) and self._key() == other._key()
+
     # ------------------------------------------------------------------ spaces
     @property
     def num_agents(self) -> int:

@@ -23,9 +23,8 @@ def env_id_of(hw_env: Any) -> str:
 
 
 def user_config(hw_env: Any) -> dict:
-    """highway-env's resolved config, restricted to the keys jaxhighway accepts."""
-    cfg = dict(hw_env.unwrapped.config)
-    return cfg
+    """highway-env's resolved config (jaxhighway accepts every key of it)."""
+    return dict(hw_env.unwrapped.config)
 
 
 def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
@@ -61,6 +60,16 @@ def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
     )
 
 
+def state_from_highway_env(hw_env: Any) -> EnvState:
+    """The `EnvState` of a highway-env env (vehicles in `road.vehicles` order, time, steps)."""
+    u = hw_env.unwrapped
+    return EnvState(
+        vehicles=vehicles_from_highway_env(hw_env),
+        time=jnp.asarray(u.time, float_dtype()),
+        steps=jnp.asarray(u.steps, jnp.int32),
+    )
+
+
 def from_highway_env(hw_env: Any, checked: bool = False) -> tuple[HighwayEnv, EnvParams, EnvState]:
     """Build the jaxhighway env, params and state that mirror a highway-env env.
 
@@ -74,13 +83,7 @@ def from_highway_env(hw_env: Any, checked: bool = False) -> tuple[HighwayEnv, En
     """
     u = hw_env.unwrapped
     env, params = jaxhighway.make(env_id_of(hw_env), user_config(hw_env), checked=checked)
-    vehicles = vehicles_from_highway_env(hw_env)
     slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
     if tuple(slots) != tuple(env.controlled):
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")
-    state = EnvState(
-        vehicles=vehicles,
-        time=jnp.asarray(u.time, float_dtype()),
-        steps=jnp.asarray(u.steps, jnp.int32),
-    )
-    return env, params, state
+    return env, params, state_from_highway_env(hw_env)

@@ -1,0 +1,642 @@
+"""Independent PPO (IPPO) with one shared actor-critic, for multi-agent jaxhighway.
+
+Origin: PureJaxRL `purejaxrl/ppo.py` (Lu et al. 2022, "Discovered Policy Optimisation") and
+JaxMARL `baselines/IPPO/ippo_ff_mpe.py` (Rutherford et al. 2023); IPPO after de Witt et al.
+2020, "Is Independent Learning All You Need in the StarCraft Multi-Agent Challenge?".
+
+Differences from PureJaxRL / JaxMARL:
+- A typed, frozen `Config` (CleanRL/tyro style) instead of a mutable dict; derived sizes are
+  computed once in `make_train_fns`.
+- The flat actor batch is `num_envs * num_agents` via `jnp.reshape` (no per-agent dicts).
+- `terminated` and `truncated` are kept apart. Every transition bootstraps from the value of
+  its *true* next observation, `info["final_observation"]` (the pre-auto-reset observation),
+  times `1 - terminated`; the GAE recursion is cut at every episode end. So truncation (time
+  limit, or the episode ending because agent 0 crashed) bootstraps, termination does not.
+- An agent that crashed while the episode goes on keeps `terminated=True`; its later
+  transitions are masked out of every loss term and statistic (`Transition.valid`).
+- Metrics are reduced to scalars inside the scan. Progress logging is done on the host
+  between jitted chunks of updates (`TrainFns.update_step` scanned by the caller), not with
+  `jax.debug.callback`; the scanned `metrics` history is the record of truth.
+- `make_evaluate` runs a fixed set of episodes (greedy, random or idle policy) with the
+  same reset keys, for fair comparisons; checkpoint I/O uses `flax.serialization`.
+"""
+
+import dataclasses
+import json
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, Literal, NamedTuple
+
+import distrax
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import tyro
+from flax import serialization
+from flax.linen.initializers import constant, orthogonal
+from flax.training.train_state import TrainState
+
+import jaxhighway
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """IPPO on multi-agent highway: K controlled vehicles share one policy."""
+
+    # ENV
+    env_id: Literal["highway-v0", "highway-fast-v0"] = "highway-v0"
+    """jaxhighway env id (mirrors highway-env)."""
+    controlled_vehicles: int = 3
+    """Number of controlled vehicles (agents), all driven by the shared policy."""
+    vehicles_count: int = 10
+    """Number of uncontrolled IDM/MOBIL traffic vehicles."""
+    lanes_count: int | None = None
+    """Number of lanes (None: the env id's default, 4 for highway-v0)."""
+    duration: int | None = None
+    """Episode time limit [s] = steps at policy_frequency 1 (None: env default, 40)."""
+    multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
+    """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
+
+    # RUN
+    seed: int = 0
+    """Base seed; seed i of `num_seeds` uses split(key(seed), num_seeds)[i]."""
+    num_seeds: int = 1
+    """Independent training runs, vmapped together."""
+
+    # PPO
+    num_envs: int = 1024
+    """Parallel environments (each holds `controlled_vehicles` actors)."""
+    num_steps: int = 16
+    """Rollout length per env per update."""
+    total_timesteps: int = 1_769_472
+    """Total env steps (summed over envs; agent transitions are this times num_agents)."""
+    update_epochs: int = 4
+    """PPO epochs over each rollout."""
+    num_minibatches: int = 4
+    """Minibatches per epoch (the actor batch num_steps*num_envs*num_agents is split)."""
+    lr: float = 1e-3
+    """Adam learning rate."""
+    anneal_lr: bool = True
+    """Linearly anneal the learning rate to 0 over training."""
+    gamma: float = 0.99
+    """Discount factor."""
+    gae_lambda: float = 0.95
+    """GAE lambda."""
+    clip_eps: float = 0.2
+    """PPO ratio clip (also used for value clipping)."""
+    ent_coef: float = 0.01
+    """Entropy bonus coefficient."""
+    vf_coef: float = 0.5
+    """Value loss coefficient."""
+    max_grad_norm: float = 0.5
+    """Global gradient-norm clip."""
+    hidden_sizes: tuple[int, ...] = (128, 128)
+    """Hidden layer widths of the actor and of the critic MLPs."""
+    activation: Literal["tanh", "relu"] = "tanh"
+    """Hidden activation."""
+
+
+def env_config(config: Config) -> dict[str, Any]:
+    """The highway-env config dict of `config` (always multi-agent: obs and action have an
+    agent axis even when controlled_vehicles == 1)."""
+    cfg: dict[str, Any] = {
+        "controlled_vehicles": config.controlled_vehicles,
+        "vehicles_count": config.vehicles_count,
+        "action": {
+            "type": "MultiAgentAction",
+            "action_config": {"type": "DiscreteMetaAction"},
+        },
+        "observation": {
+            "type": "MultiAgentObservation",
+            "observation_config": {"type": "Kinematics"},
+        },
+        "multi_agent_termination": config.multi_agent_termination,
+    }
+    if config.lanes_count is not None:
+        cfg["lanes_count"] = config.lanes_count
+    if config.duration is not None:
+        cfg["duration"] = config.duration
+    return cfg
+
+
+def make_env(config: Config) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
+    """`jaxhighway.make` for `config`."""
+    return jaxhighway.make(config.env_id, config=env_config(config))
+
+
+# NETWORKS
+class MLP(nn.Module):
+    """Hidden layers with orthogonal(sqrt 2) init, then a linear head."""
+
+    hidden_sizes: Sequence[int]
+    out_dim: int
+    out_scale: float
+    activation: str = "tanh"
+
+    @nn.compact
+    def __call__(self, x):
+        act = nn.tanh if self.activation == "tanh" else nn.relu
+        for width in self.hidden_sizes:
+            x = nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)), bias_init=constant(0.0))(x)
+            x = act(x)
+        return nn.Dense(
+            self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=constant(0.0)
+        )(x)
+
+
+class ActorCritic(nn.Module):
+    """Separate actor and critic MLPs on the flattened Kinematics observation."""
+
+    action_dim: int
+    hidden_sizes: Sequence[int] = (128, 128)
+    activation: str = "tanh"
+
+    def setup(self):
+        self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
+        self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
+
+    def __call__(self, x):
+        x = x.reshape((*x.shape[:-2], -1))
+        return distrax.Categorical(logits=self.actor(x)), self.critic(x)[..., 0]
+
+    def value(self, x):
+        """Critic only, (..., obs_vehicles, num_features) -> (...)."""
+        return self.critic(x.reshape((*x.shape[:-2], -1)))[..., 0]
+
+
+def make_network(config: Config, num_actions: int) -> ActorCritic:
+    return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation)
+
+
+class Transition(NamedTuple):
+    obs: jax.Array  # (num_actors, obs_vehicles, num_features)
+    action: jax.Array  # (num_actors,)
+    log_prob: jax.Array  # (num_actors,)
+    value: jax.Array  # (num_actors,) V(obs)
+    next_value: jax.Array  # (num_actors,) V(final_observation), the true next obs
+    reward: jax.Array  # (num_actors,)
+    terminated: jax.Array  # (num_actors,) no bootstrap
+    cut: jax.Array  # (num_actors,) the episode (or this agent's part of it) ended here
+    valid: jax.Array  # (num_actors,) the agent had not terminated before this step
+
+
+class RunnerState(NamedTuple):
+    train_state: TrainState
+    env_state: Any  # jaxhighway.EnvState, batched over num_envs
+    last_obs: jax.Array  # (num_envs, num_agents, obs_vehicles, num_features)
+    alive: jax.Array  # (num_envs, num_agents) not yet terminated in this episode
+    ep_return: jax.Array  # (num_envs, num_agents) running per-agent return
+    ep_crashed: jax.Array  # (num_envs, num_agents)
+    ep_length: jax.Array  # (num_envs,)
+    env_steps: jax.Array  # () int32, env steps done so far
+    rng: jax.Array
+
+
+def compute_gae(
+    value: jax.Array,
+    next_value: jax.Array,
+    reward: jax.Array,
+    terminated: jax.Array,
+    cut: jax.Array,
+    gamma: float,
+    gae_lambda: float,
+) -> tuple[jax.Array, jax.Array]:
+    """Generalised advantage estimation over a rollout, time axis first.
+
+    delta_t = r_t + gamma * (1 - terminated_t) * next_value_t - value_t
+    A_t = delta_t + gamma * lambda * (1 - cut_t) * A_{t+1},   A_T = 0
+
+    `next_value_t` is the value of the true next observation (pre-reset), so truncated
+    transitions bootstrap and the rollout end needs no separate last value.
+
+    Args:
+        value, next_value, reward: (num_steps, ...) float.
+        terminated, cut: (num_steps, ...) bool.
+
+    Returns:
+        (advantages, value targets), both (num_steps, ...).
+    """
+    not_term = 1.0 - terminated.astype(value.dtype)
+    not_cut = 1.0 - cut.astype(value.dtype)
+
+    def _step(gae, x):
+        v, nv, r, nt, nc = x
+        delta = r + gamma * nv * nt - v
+        gae = delta + gamma * gae_lambda * nc * gae
+        return gae, gae
+
+    _, advantages = jax.lax.scan(
+        _step,
+        jnp.zeros_like(value[0]),
+        (value, next_value, reward, not_term, not_cut),
+        reverse=True,
+        unroll=16,
+    )
+    return advantages, advantages + value
+
+
+def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    mask = mask.astype(x.dtype)
+    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+
+
+class TrainFns(NamedTuple):
+    """Pieces of `train`, so a host loop can run jitted chunks of updates between logs."""
+
+    init: Callable[[jax.Array], RunnerState]
+    update_step: Callable[[RunnerState], tuple[RunnerState, dict[str, jax.Array]]]
+    rollout: Callable[[RunnerState], tuple[RunnerState, Transition]]
+    num_updates: int
+    network: ActorCritic
+
+
+def make_train_fns(config: Config) -> TrainFns:
+    """Build `init`, `rollout` and `update_step` (all pure, vmappable over seeds)."""
+    env, env_params = make_env(config)
+    num_envs, num_steps, num_agents = config.num_envs, config.num_steps, env.num_agents
+    num_actors = num_envs * num_agents
+    num_updates = config.total_timesteps // (num_steps * num_envs)
+    batch_size = num_steps * num_actors
+    minibatch_size = batch_size // config.num_minibatches
+    if num_updates < 1:
+        raise ValueError(
+            f"total_timesteps={config.total_timesteps} < num_steps*num_envs="
+            f"{num_steps * num_envs}: no update would run"
+        )
+    if batch_size % config.num_minibatches:
+        raise ValueError(
+            f"batch {batch_size} not divisible by num_minibatches={config.num_minibatches}"
+        )
+    network = make_network(config, env.num_actions)
+    obs_shape = env.observation_shape[1:]  # (obs_vehicles, num_features)
+
+    def linear_schedule(count):
+        frac = 1.0 - (count // (config.num_minibatches * config.update_epochs)) / num_updates
+        return config.lr * frac
+
+    def init(rng) -> RunnerState:
+        # INIT NETWORK
+        rng, _rng = jax.random.split(rng)
+        network_params = network.init(_rng, jnp.zeros((1, *obs_shape)))
+        tx = optax.chain(
+            optax.clip_by_global_norm(config.max_grad_norm),
+            optax.adam(linear_schedule if config.anneal_lr else config.lr, eps=1e-5),
+        )
+        train_state = TrainState.create(apply_fn=network.apply, params=network_params, tx=tx)
+
+        # INIT ENV
+        rng, _rng = jax.random.split(rng)
+        reset_rng = jax.random.split(_rng, num_envs)
+        obsv, env_state = jax.vmap(env.reset_env, in_axes=(0, None))(reset_rng, env_params)
+        return RunnerState(
+            train_state=train_state,
+            env_state=env_state,
+            last_obs=obsv,
+            alive=jnp.ones((num_envs, num_agents), bool),
+            ep_return=jnp.zeros((num_envs, num_agents), jnp.float32),
+            ep_crashed=jnp.zeros((num_envs, num_agents), bool),
+            ep_length=jnp.zeros((num_envs,), jnp.int32),
+            env_steps=jnp.zeros((), jnp.int32),
+            rng=rng,
+        )
+
+    # COLLECT TRAJECTORIES
+    def _env_step(runner_state: RunnerState, unused):
+        rs = runner_state
+        params = rs.train_state.params
+
+        # SELECT ACTION
+        rng, _rng = jax.random.split(rs.rng)
+        obs_batch = rs.last_obs.reshape((num_actors, *obs_shape))
+        pi, value = network.apply(params, obs_batch)
+        action = pi.sample(seed=_rng)
+        log_prob = pi.log_prob(action)
+
+        # STEP ENV
+        rng, _rng = jax.random.split(rng)
+        rng_step = jax.random.split(_rng, num_envs)
+        obsv, env_state, reward, terminated, truncated, info = jax.vmap(
+            env.step_auto_reset, in_axes=(0, 0, 0, None)
+        )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), env_params)
+        done = info["done"]  # (num_envs,) episode over, env auto-reset
+        next_value = network.apply(
+            params,
+            info["final_observation"].reshape((num_actors, *obs_shape)),
+            method=ActorCritic.value,
+        )
+        valid = rs.alive
+        cut = terminated | truncated | done[:, None]
+        transition = Transition(
+            obs=obs_batch,
+            action=action,
+            log_prob=log_prob,
+            value=value,
+            next_value=next_value,
+            reward=reward.reshape(num_actors).astype(jnp.float32),
+            terminated=terminated.reshape(num_actors),
+            cut=cut.reshape(num_actors),
+            valid=valid.reshape(num_actors),
+        )
+
+        # EPISODE STATISTICS (per agent, over the steps it was alive)
+        ep_return = rs.ep_return + reward * valid
+        ep_crashed = rs.ep_crashed | (info["crashed"] & valid)
+        ep_length = rs.ep_length + 1
+        done_a = jnp.broadcast_to(done[:, None], valid.shape)
+        stats = {
+            "episodes": jnp.sum(done),
+            "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
+            "crash_sum": jnp.sum(done_a & ep_crashed),
+            "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
+            "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
+            "valid_sum": jnp.sum(valid),
+        }
+        runner_state = RunnerState(
+            train_state=rs.train_state,
+            env_state=env_state,
+            last_obs=obsv,
+            alive=jnp.where(done_a, True, rs.alive & ~terminated),
+            ep_return=jnp.where(done_a, 0.0, ep_return),
+            ep_crashed=jnp.where(done_a, False, ep_crashed),
+            ep_length=jnp.where(done, 0, ep_length),
+            env_steps=rs.env_steps + num_envs,
+            rng=rng,
+        )
+        return runner_state, (transition, stats)
+
+    def rollout(runner_state: RunnerState):
+        runner_state, (traj_batch, _) = jax.lax.scan(_env_step, runner_state, None, num_steps)
+        return runner_state, traj_batch
+
+    # TRAIN LOOP
+    def _update_step(runner_state: RunnerState, unused=None):
+        runner_state, (traj_batch, stats) = jax.lax.scan(
+            _env_step, runner_state, None, num_steps
+        )
+
+        # CALCULATE ADVANTAGE
+        def _calculate_gae(traj_batch: Transition):
+            return compute_gae(
+                traj_batch.value,
+                traj_batch.next_value,
+                traj_batch.reward,
+                traj_batch.terminated,
+                traj_batch.cut,
+                config.gamma,
+                config.gae_lambda,
+            )
+
+        advantages, targets = _calculate_gae(traj_batch)
+
+        # UPDATE NETWORK
+        def _update_epoch(update_state, unused):
+            def _update_minbatch(train_state, batch_info):
+                traj, gae, targets = batch_info
+
+                def _loss_fn(params, traj, gae, targets):
+                    # RERUN NETWORK
+                    pi, value = network.apply(params, traj.obs)
+                    log_prob = pi.log_prob(traj.action)
+                    mask = traj.valid
+
+                    # CALCULATE VALUE LOSS
+                    value_pred_clipped = traj.value + (value - traj.value).clip(
+                        -config.clip_eps, config.clip_eps
+                    )
+                    value_losses = jnp.square(value - targets)
+                    value_losses_clipped = jnp.square(value_pred_clipped - targets)
+                    value_loss = 0.5 * _masked_mean(
+                        jnp.maximum(value_losses, value_losses_clipped), mask
+                    )
+
+                    # CALCULATE ACTOR LOSS
+                    log_ratio = log_prob - traj.log_prob
+                    ratio = jnp.exp(log_ratio)
+                    gae_mean = _masked_mean(gae, mask)
+                    gae_std = jnp.sqrt(_masked_mean(jnp.square(gae - gae_mean), mask))
+                    gae = (gae - gae_mean) / (gae_std + 1e-8)
+                    loss_actor1 = ratio * gae
+                    loss_actor2 = jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * gae
+                    loss_actor = -_masked_mean(jnp.minimum(loss_actor1, loss_actor2), mask)
+                    entropy = _masked_mean(pi.entropy(), mask)
+
+                    total_loss = loss_actor + config.vf_coef * value_loss - config.ent_coef * entropy
+                    approx_kl = _masked_mean((ratio - 1.0) - log_ratio, mask)
+                    clip_frac = _masked_mean(jnp.abs(ratio - 1.0) > config.clip_eps, mask)
+                    return total_loss, (value_loss, loss_actor, entropy, approx_kl, clip_frac)
+
+                grad_fn = jax.value_and_grad(_loss_fn, has_aux=True)
+                (total_loss, aux), grads = grad_fn(train_state.params, traj, gae, targets)
+                train_state = train_state.apply_gradients(grads=grads)
+                return train_state, (total_loss, *aux)
+
+            train_state, traj_batch, advantages, targets, rng = update_state
+            rng, _rng = jax.random.split(rng)
+            permutation = jax.random.permutation(_rng, batch_size)
+            batch = (traj_batch, advantages, targets)
+            batch = jax.tree.map(lambda x: x.reshape((batch_size, *x.shape[2:])), batch)
+            shuffled_batch = jax.tree.map(lambda x: jnp.take(x, permutation, axis=0), batch)
+            minibatches = jax.tree.map(
+                lambda x: x.reshape((config.num_minibatches, minibatch_size, *x.shape[1:])),
+                shuffled_batch,
+            )
+            train_state, losses = jax.lax.scan(_update_minbatch, train_state, minibatches)
+            return (train_state, traj_batch, advantages, targets, rng), losses
+
+        rng, _rng = jax.random.split(runner_state.rng)
+        update_state = (runner_state.train_state, traj_batch, advantages, targets, _rng)
+        update_state, losses = jax.lax.scan(
+            _update_epoch, update_state, None, config.update_epochs
+        )
+        runner_state = runner_state._replace(train_state=update_state[0], rng=rng)
+
+        # METRICS (scalars)
+        stats = jax.tree.map(jnp.sum, stats)
+        finished = jnp.maximum(stats["episodes"], 1)
+        loss_names = ("total_loss", "value_loss", "actor_loss", "entropy", "approx_kl", "clip_frac")
+        metrics = {
+            "env_steps": runner_state.env_steps,
+            "episodes": stats["episodes"],
+            "episode_return": stats["return_sum"] / (finished * num_agents),
+            "crash_rate": stats["crash_sum"] / (finished * num_agents),
+            "episode_length": stats["length_sum"] / finished,
+            "speed": stats["speed_sum"] / jnp.maximum(stats["valid_sum"], 1),
+            **{name: jnp.mean(x) for name, x in zip(loss_names, losses, strict=True)},
+        }
+        return runner_state, metrics
+
+    return TrainFns(init, _update_step, rollout, num_updates, network)
+
+
+def make_train(config: Config) -> Callable[[jax.Array], dict]:
+    """`train(rng) -> {"runner_state", "metrics"}`; metrics are (num_updates,) scalars.
+
+    Example:
+        >>> keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
+        >>> out = jax.jit(jax.vmap(make_train(config)))(keys)
+    """
+    fns = make_train_fns(config)
+
+    def train(rng):
+        runner_state = fns.init(rng)
+        runner_state, metrics = jax.lax.scan(
+            fns.update_step, runner_state, None, fns.num_updates
+        )
+        return {"runner_state": runner_state, "metrics": metrics}
+
+    return train
+
+
+# EVALUATION
+POLICIES = ("greedy", "random", "idle")
+IDLE_ACTION = 1  # DiscreteMetaAction IDLE
+EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
+
+
+def make_evaluate(
+    config: Config, num_episodes: int = 256
+) -> Callable[[Any, jax.Array, jax.Array], dict[str, jax.Array]]:
+    """`evaluate(network_params, key, policy_id) -> metrics` over `num_episodes` parallel
+    episodes, each reset from `split(key, num_episodes)` (same key => same initial states
+    for every policy) and run to its end without auto-reset.
+
+    `policy_id` indexes `POLICIES`: 0 greedy (argmax of the actor), 1 uniform random,
+    2 always IDLE. It is a traced int, so one compilation serves all three.
+
+    Metrics: "return" (mean per-agent return), "crash_rate" (fraction of agent-episodes
+    with a crash), "speed" (mean over the steps agents were alive) [m/s],
+    "episode_length" [steps], and "return_per_agent", "crash_rate_per_agent"
+    (num_agents,).
+    """
+    env, env_params = make_env(config)
+    network = make_network(config, env.num_actions)
+    num_agents = env.num_agents
+    max_steps = int(np.ceil(float(env_params.duration) * env.env_config.policy_frequency))
+
+    def act(network_params, obs, key, policy_id):
+        pi, _ = network.apply(network_params, obs)
+        greedy = jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
+        random = jax.random.randint(key, obs.shape[:2], 0, env.num_actions, jnp.int32)
+        idle = jnp.full(obs.shape[:2], IDLE_ACTION, jnp.int32)
+        return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
+
+    def evaluate(network_params, key, policy_id):
+        key_reset, key_act = jax.random.split(key)
+        obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(
+            jax.random.split(key_reset, num_episodes), env_params
+        )
+        alive = jnp.ones((num_episodes, num_agents), bool)
+        running = jnp.ones((num_episodes,), bool)
+        zeros = jnp.zeros((num_episodes, num_agents), jnp.float32)
+
+        def _step(carry, key):
+            obs, state, alive, running, ret, crashed, speed_sum, length = carry
+            action = act(network_params, obs, key, policy_id)
+            obs, state, reward, terminated, _, info = jax.vmap(
+                env.step_env, in_axes=(0, 0, 0, None)
+            )(jax.random.split(key, num_episodes), state, action, env_params)
+            valid = alive & running[:, None]
+            ret = ret + reward * valid
+            crashed = crashed | (info["crashed"] & valid)
+            speed_sum = speed_sum + jnp.where(valid, info["speed"], 0.0)
+            length = length + running
+            alive = alive & ~terminated
+            running = running & ~info["done"]
+            return (obs, state, alive, running, ret, crashed, speed_sum, length), valid
+
+        carry = (obs, state, alive, running, zeros, zeros > 0, zeros, jnp.zeros(num_episodes))
+        carry, valid = jax.lax.scan(_step, carry, jax.random.split(key_act, max_steps))
+        _, _, _, _, ret, crashed, speed_sum, length = carry
+        return {
+            "return": jnp.mean(ret),
+            "crash_rate": jnp.mean(crashed),
+            "speed": jnp.sum(speed_sum) / jnp.maximum(jnp.sum(valid), 1),
+            "episode_length": jnp.mean(length),
+            "return_per_agent": jnp.mean(ret, axis=0),
+            "crash_rate_per_agent": jnp.mean(crashed, axis=0),
+        }
+
+    return evaluate
+
+
+def evaluate_policies(
+    config: Config, network_params: Any, num_episodes: int = 256, seed: int = 0
+) -> dict[str, dict[str, Any]]:
+    """Greedy policy of every training seed, and the random and idle baselines, on the same
+    `num_episodes` episodes. `network_params` has a leading seed axis.
+
+    Returns:
+        {"greedy": {...}, "random": {...}, "idle": {...}}: each holds the scalar metrics
+        (greedy: mean over seeds, plus "per_seed" lists) and per-agent lists.
+    """
+    evaluate = jax.jit(make_evaluate(config, num_episodes))
+    key = jax.random.key(seed)
+    num_seeds = jax.tree.leaves(network_params)[0].shape[0]
+    seed_params = [jax.tree.map(lambda x, i=i: x[i], network_params) for i in range(num_seeds)]
+    results = {}
+    for policy_id, policy in enumerate(POLICIES):
+        runs = [
+            jax.device_get(evaluate(params, key, policy_id))
+            for params in (seed_params if policy == "greedy" else seed_params[:1])
+        ]
+        summary = {k: float(np.mean([r[k] for r in runs])) for k in EVAL_METRICS}
+        for k in ("return_per_agent", "crash_rate_per_agent"):
+            summary[k] = np.mean([r[k] for r in runs], axis=0).round(4).tolist()
+        if policy == "greedy":
+            summary["per_seed"] = {k: [float(r[k]) for r in runs] for k in EVAL_METRICS}
+        summary["episodes"] = num_episodes
+        results[policy] = summary
+    return results
+
+
+def format_table(results: dict[str, dict[str, Any]]) -> str:
+    """Plain-text comparison table of `evaluate_policies` results."""
+    lines = [f"{'policy':<8} {'return':>8} {'crash rate':>11} {'speed [m/s]':>12} {'length':>7}"]
+    for policy, r in results.items():
+        lines.append(
+            f"{policy:<8} {r['return']:>8.2f} {r['crash_rate']:>11.1%} "
+            f"{r['speed']:>12.2f} {r['episode_length']:>7.1f}"
+        )
+    return "\n".join(lines)
+
+
+# CHECKPOINTS
+def save_checkpoint(run_dir: str | Path, config: Config, network_params: Any) -> Path:
+    """Write `config.json` and `checkpoint.msgpack` (flax serialization) into `run_dir`.
+    `network_params` may carry a leading seed axis (num_seeds)."""
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
+    path = run_dir / "checkpoint.msgpack"
+    path.write_bytes(serialization.to_bytes(jax.device_get(network_params)))
+    return path
+
+
+def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
+    """Inverse of `save_checkpoint`: (config, network params with a leading seed axis)."""
+    run_dir = Path(run_dir)
+    fields = json.loads((run_dir / "config.json").read_text())
+    fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
+    config = Config(**fields)
+    env, _ = make_env(config)
+    network = make_network(config, env.num_actions)
+    obs = jnp.zeros((1, *env.observation_shape[1:]))
+    keys = jax.random.split(jax.random.key(0), config.num_seeds)
+    template = jax.vmap(lambda k: network.init(k, obs))(keys)
+    params = serialization.from_bytes(template, (run_dir / "checkpoint.msgpack").read_bytes())
+    return config, params
+
+
+def main():
+    config = tyro.cli(Config)
+    keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
+    out = jax.block_until_ready(jax.jit(jax.vmap(make_train(config)))(keys))
+    metrics = jax.tree.map(lambda x: np.asarray(x)[:, -1], out["metrics"])
+    for name, value in metrics.items():
+        print(f"{name:>16}: {np.array2string(value, precision=4)}")
+
+
+if __name__ == "__main__":
+    main()

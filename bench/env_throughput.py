@@ -1,0 +1,507 @@
+"""Env-step throughput of jaxhighway, with highway-env and EnvPool as peers.
+
+For every env setup and every ``num_envs`` it builds one jitted function: a
+``jax.lax.scan`` of T steps over ``jax.vmap``-ed envs. Each step draws random
+discrete actions and calls ``env.step_auto_reset``. The reset branch runs every
+step for every env, so auto-reset is always part of the cost. The compile time
+(AOT ``lower().compile()``) and the first run are measured separately from the
+timed runs. The reported rate is the median over ``--repeats`` timed runs of
+``num_envs * T / wall``. One env-step is one step of one environment. In the
+multi-agent setup that step moves all 3 controlled vehicles, the same as one
+``env.step`` call in highway-env.
+
+In the same run it measures the peers (see ``bench/peers.py``): highway-env
+1.12.1, with a few dozen ``env.step`` calls per setup, and EnvPool's C++ highway
+port with 1024 envs and 2 threads. It then prints the jaxhighway/highway-env and
+jaxhighway/EnvPool ratios at 1024 envs. The targets for highway-v0 are at least
+1000x highway-env and at least 2x EnvPool.
+
+    python bench/env_throughput.py                      # full run, < ~10 min on 2 CPU cores
+    python bench/env_throughput.py --out bench/results/env_throughput
+    python bench/env_throughput.py --num-envs 1 64 --steps 5 --repeats 1 --skip-peers
+    python bench/env_throughput.py --envs highway-v0 --num-envs 1024
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import statistics
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+_BENCH_DIR = Path(__file__).resolve().parent
+sys.path.insert(0, str(_BENCH_DIR.parent))  # jaxhighway from the repo checkout
+sys.path.insert(0, str(_BENCH_DIR))  # bench/peers.py
+
+import jaxhighway  # noqa: E402
+from peers import (  # noqa: E402
+    MULTI_AGENT_CONFIG,
+    envpool_available,
+    envpool_steps_per_sec,
+    highway_env_steps_per_sec,
+)
+
+# Benchmarked setups: name -> jaxhighway/highway-env id, config, EnvPool task
+# (None: EnvPool has no port of it), highway-env peer steps per repeat.
+ENV_CASES: dict[str, dict[str, Any]] = {
+    "highway-v0": {
+        "env_id": "highway-v0",
+        "config": None,
+        "envpool_task": "Highway-v0",
+        "highway_env_steps": 30,
+    },
+    "highway-fast-v0": {
+        "env_id": "highway-fast-v0",
+        "config": None,
+        "envpool_task": "HighwayFast-v0",
+        "highway_env_steps": 150,
+    },
+    "multi-agent": {
+        "env_id": "highway-v0",
+        "config": MULTI_AGENT_CONFIG,
+        "envpool_task": None,
+        "highway_env_steps": 30,
+    },
+}
+CASE_LABELS = {
+    "highway-v0": "highway-v0",
+    "highway-fast-v0": "highway-fast-v0",
+    "multi-agent": "highway-v0 multi-agent (3 controlled, 10 vehicles)",
+}
+DEFAULT_NUM_ENVS = (1, 64, 1024, 4096)
+RATIO_NUM_ENVS = 1024
+TARGETS = {"highway_env": 1000.0, "envpool": 2.0}  # highway-v0 at 1024 envs
+
+# Default scan length T. A timed run is num_envs * T env-steps. These budgets
+# aim for roughly 2-4 s per timed run on a quiet 2-core CPU, from rates measured
+# there. Use --steps to override them.
+#   name: (env-steps per run at num_envs >= 64, T at num_envs == 1)
+_STEP_BUDGET = {
+    "highway-v0": (6144, 1000),
+    "highway-fast-v0": (32768, 2000),
+    "multi-agent": (16384, 1500),
+}
+_MIN_STEPS = 2
+
+
+def default_steps(case: str, num_envs: int) -> int:
+    """Scan length T for ``case`` at ``num_envs``, aiming at a few seconds a run."""
+    batched_budget, single_steps = _STEP_BUDGET[case]
+    if num_envs == 1:
+        return single_steps
+    return max(_MIN_STEPS, round(batched_budget / num_envs))
+
+
+# ---------------------------------------------------------------------- hardware
+
+
+def hardware_info() -> dict[str, Any]:
+    """CPU model, core counts, load and software versions of this run."""
+    cpu_model = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    cpu_model = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:
+        usable = os.cpu_count()
+    versions = {"python": platform.python_version(), "numpy": np.__version__}
+    for module in ("jaxlib", "highway_env", "gymnasium", "envpool"):
+        try:
+            versions[module] = __import__(module).__version__
+        except (ImportError, AttributeError):
+            versions[module] = None
+    return {
+        "cpu_model": cpu_model,
+        "cpu_count": os.cpu_count(),
+        "usable_cores": usable,
+        "jax_version": jax.__version__,
+        "jax_backend": jax.default_backend(),
+        "jax_devices": [str(d) for d in jax.devices()],
+        "jaxhighway_version": jaxhighway.__version__,
+        "versions": versions,
+        "platform": platform.platform(),
+        "xla_flags": os.environ.get("XLA_FLAGS"),
+        "load_avg_start": _load_avg(),
+    }
+
+
+def _load_avg() -> list[float] | None:
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def hardware_line(hw: dict[str, Any]) -> str:
+    return (
+        f"{hw['cpu_model']}, {hw['usable_cores']} cores "
+        f"(os.cpu_count={hw['cpu_count']}), jax {hw['jax_version']} "
+        f"(backend {hw['jax_backend']}), load avg {hw['load_avg_start']}"
+    )
+
+
+# ------------------------------------------------------------------- jaxhighway
+
+
+def build_rollout(env, num_envs: int, num_steps: int):
+    """Returns ``(init, rollout)``, both jittable.
+
+    ``init(key, params)`` resets ``num_envs`` envs. ``rollout(carry, params)``
+    is one ``lax.scan`` of ``num_steps`` steps of the vmapped envs with random
+    actions and auto-reset. The last observation is carried (so the
+    observation is computed every step, as the peers do) together with the
+    summed reward and the number of finished episodes.
+    """
+    action_shape = (num_envs, *env.action_shape)
+    reset = jax.vmap(env.reset_env, in_axes=(0, None))
+    step = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+
+    def init(key, params):
+        key, key_reset = jax.random.split(key)
+        obs, state = reset(jax.random.split(key_reset, num_envs), params)
+        stats = {
+            "reward_sum": jnp.zeros((), jnp.float32),
+            "episodes": jnp.zeros((), jnp.int32),
+        }
+        return key, state, obs, stats
+
+    def rollout(carry, params):
+        # params stay an argument (not a compile-time constant), as in training code.
+        def body(carry, _):
+            key, state, _, stats = carry
+            key, key_action, key_step = jax.random.split(key, 3)
+            actions = jax.random.randint(key_action, action_shape, 0, env.num_actions)
+            obs, state, reward, _, _, info = step(
+                jax.random.split(key_step, num_envs), state, actions, params
+            )
+            stats = {
+                "reward_sum": stats["reward_sum"] + jnp.sum(reward).astype(jnp.float32),
+                "episodes": stats["episodes"] + jnp.sum(info["done"]).astype(jnp.int32),
+            }
+            return (key, state, obs, stats), None
+
+        carry, _ = jax.lax.scan(body, carry, None, length=num_steps)
+        return carry
+
+    return init, rollout
+
+
+def bench_jaxhighway(
+    case: str,
+    num_envs: int,
+    num_steps: int,
+    repeats: int,
+    warmup: int,
+    seed: int,
+    log,
+) -> dict[str, Any]:
+    """Compiles and times one (setup, num_envs, T) combination."""
+    spec = ENV_CASES[case]
+    env, params = jaxhighway.make(spec["env_id"], config=spec["config"])
+    init, rollout = build_rollout(env, num_envs, num_steps)
+
+    t0 = time.perf_counter()
+    carry = jax.block_until_ready(jax.jit(init)(jax.random.key(seed), params))
+    init_s = time.perf_counter() - t0
+
+    t0 = time.perf_counter()
+    compiled = jax.jit(rollout, donate_argnums=0).lower(carry, params).compile()
+    compile_s = time.perf_counter() - t0
+
+    first_run_s = []
+    for _ in range(warmup):
+        t0 = time.perf_counter()
+        carry = jax.block_until_ready(compiled(carry, params))
+        first_run_s.append(time.perf_counter() - t0)
+
+    episodes_before = int(carry[3]["episodes"])
+    walls = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        carry = jax.block_until_ready(compiled(carry, params))
+        walls.append(time.perf_counter() - t0)
+        log(f"      run {r + 1}/{repeats}: {walls[-1]:.3f} s "
+            f"({num_envs * num_steps / walls[-1]:,.0f} env-steps/s)")
+    episodes = int(carry[3]["episodes"]) - episodes_before
+    env_steps = num_envs * num_steps
+    rates = [env_steps / w for w in walls]
+    return {
+        "env": case,
+        "env_id": spec["env_id"],
+        "num_envs": num_envs,
+        "steps": num_steps,
+        "env_steps_per_run": env_steps,
+        "num_agents": env.num_agents,
+        "init_s": init_s,
+        "compile_s": compile_s,
+        "first_run_s": first_run_s,
+        "walls_s": walls,
+        "wall_s": statistics.median(walls),
+        "env_steps_per_s": statistics.median(rates),
+        "env_steps_per_s_min": min(rates),
+        "env_steps_per_s_max": max(rates),
+        "episodes_finished_in_timed_runs": episodes,
+        "repeats": repeats,
+    }
+
+
+# ------------------------------------------------------------------------ peers
+
+
+def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
+    """highway-env for every selected setup, EnvPool where it has a port."""
+    peers = []
+    for case in cases:
+        spec = ENV_CASES[case]
+        steps = args.highway_env_steps or spec["highway_env_steps"]
+        log(f"  highway-env {CASE_LABELS[case]}: {steps} env.step calls x {args.repeats}")
+        t0 = time.perf_counter()
+        result = highway_env_steps_per_sec(
+            spec["env_id"], spec["config"], steps, args.seed, args.repeats
+        )
+        log(f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
+            f"({time.perf_counter() - t0:.1f} s)")
+        peers.append({"simulator": "highway-env", "env": case, "setup": "1 env", **result})
+    for case in cases:
+        task = ENV_CASES[case]["envpool_task"]
+        if task is None:
+            continue
+        setup = f"{args.envpool_num_envs} envs, {args.envpool_threads} threads"
+        if not envpool_available():
+            log(f"  envpool {task}: not installed (pip install envpool)")
+            peers.append({"simulator": "envpool", "env": case, "task": task,
+                          "setup": setup, "env_steps_per_s": None})
+            continue
+        log(f"  envpool {task} ({setup}): {args.envpool_steps} batched steps x {args.repeats}")
+        t0 = time.perf_counter()
+        result = envpool_steps_per_sec(
+            task, args.envpool_num_envs, args.envpool_threads, args.envpool_steps,
+            args.seed, args.repeats,
+        )
+        log(f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
+            f"({time.perf_counter() - t0:.1f} s)")
+        peers.append({"simulator": "envpool", "env": case, "task": task, "setup": setup,
+                      **result})
+    return peers
+
+
+def compute_ratios(results, peers) -> list[dict[str, Any]]:
+    """jaxhighway / peer at ``RATIO_NUM_ENVS`` envs, for each measured pair."""
+    ratios = []
+    for r in results:
+        if r["num_envs"] != RATIO_NUM_ENVS:
+            continue
+        for p in peers:
+            if p["env"] != r["env"] or p["env_steps_per_s"] is None:
+                continue
+            key = "highway_env" if p["simulator"] == "highway-env" else "envpool"
+            target = TARGETS[key] if r["env"] == "highway-v0" else None
+            ratio = r["env_steps_per_s"] / p["env_steps_per_s"]
+            ratios.append({
+                "env": r["env"],
+                "num_envs": r["num_envs"],
+                "peer": p["simulator"],
+                "peer_setup": p["setup"],
+                "jaxhighway_env_steps_per_s": r["env_steps_per_s"],
+                "peer_env_steps_per_s": p["env_steps_per_s"],
+                "ratio": ratio,
+                "target": target,
+                "meets_target": None if target is None else ratio >= target,
+            })
+    return ratios
+
+
+# ----------------------------------------------------------------------- output
+
+
+def _fmt_rate(x: float | None) -> str:
+    return "n/a" if x is None else f"{x:,.1f}"
+
+
+def tables(report: dict[str, Any]) -> str:
+    """The results as Markdown tables (also readable as plain text)."""
+    hw = report["hardware"]
+    lines = [
+        "# jaxhighway env throughput",
+        "",
+        f"- CPU: {hw['cpu_model']}, {hw['usable_cores']} usable cores "
+        f"(os.cpu_count = {hw['cpu_count']})",
+        f"- jax {hw['jax_version']} (jaxlib {hw['versions'].get('jaxlib')}), backend "
+        f"`{hw['jax_backend']}`, devices {', '.join(hw['jax_devices'])}",
+        f"- highway-env {hw['versions'].get('highway_env')}, envpool "
+        f"{hw['versions'].get('envpool')}, python {hw['versions']['python']}",
+        f"- load average at start {hw['load_avg_start']}, at end {hw.get('load_avg_end')}",
+        f"- median of {report['args']['repeats']} timed runs; random actions, auto-reset "
+        f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs",
+        f"- total wall time {report['total_wall_s']:.0f} s",
+        "",
+        "## jaxhighway",
+        "",
+        "| env | num_envs | T | env-steps/s | min | max | wall s/run | compile s "
+        "| episodes done |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for r in report["jaxhighway"]:
+        lines.append(
+            f"| {CASE_LABELS[r['env']]} | {r['num_envs']} | {r['steps']} "
+            f"| {_fmt_rate(r['env_steps_per_s'])} | {_fmt_rate(r['env_steps_per_s_min'])} "
+            f"| {_fmt_rate(r['env_steps_per_s_max'])} | {r['wall_s']:.3f} "
+            f"| {r['compile_s']:.1f} | {r['episodes_finished_in_timed_runs']} |"
+        )
+    if report["peers"]:
+        lines += [
+            "",
+            "## Peers",
+            "",
+            "| simulator | env | setup | env-steps/s | env-steps/run | wall s/run |",
+            "|---|---|---|---:|---:|---:|",
+        ]
+        for p in report["peers"]:
+            name = p["simulator"] + (f" {p['task']}" if "task" in p else "")
+            if p["env_steps_per_s"] is None:
+                lines.append(f"| {name} | {CASE_LABELS[p['env']]} | {p['setup']} "
+                             f"| not installed | | |")
+                continue
+            lines.append(
+                f"| {name} | {CASE_LABELS[p['env']]} | {p['setup']} "
+                f"| {_fmt_rate(p['env_steps_per_s'])} | {p['num_steps']} | {p['wall_s']:.2f} |"
+            )
+    if report["ratios"]:
+        lines += [
+            "",
+            f"## Ratios at {RATIO_NUM_ENVS} envs",
+            "",
+            "| env | jaxhighway / peer | jaxhighway env-steps/s | peer env-steps/s "
+            "| ratio | target | met |",
+            "|---|---|---:|---:|---:|---:|---|",
+        ]
+        for q in report["ratios"]:
+            target = "" if q["target"] is None else f">= {q['target']:g}x"
+            met = {None: "", True: "yes", False: "**no**"}[q["meets_target"]]
+            lines.append(
+                f"| {CASE_LABELS[q['env']]} | jaxhighway / {q['peer']} ({q['peer_setup']}) "
+                f"| {_fmt_rate(q['jaxhighway_env_steps_per_s'])} "
+                f"| {_fmt_rate(q['peer_env_steps_per_s'])} | {q['ratio']:,.1f}x "
+                f"| {target} | {met} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _out_paths(out: str) -> tuple[Path, Path]:
+    stem = Path(out)
+    if stem.suffix in (".json", ".md"):
+        stem = stem.with_suffix("")
+    return stem.with_suffix(".json"), stem.with_suffix(".md")
+
+
+# ------------------------------------------------------------------------- main
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    parser.add_argument("--num-envs", type=int, nargs="+", default=list(DEFAULT_NUM_ENVS),
+                        help="numbers of parallel envs")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="scan length T for every run (default: per env and num_envs, "
+                             "aiming at a few seconds a run; see _STEP_BUDGET)")
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="timed runs per measurement (median reported); also used "
+                             "for the peers")
+    parser.add_argument("--warmup", type=int, default=1,
+                        help="untimed runs after compiling, before the timed runs")
+    parser.add_argument("--envs", nargs="+", choices=list(ENV_CASES),
+                        default=list(ENV_CASES), help="subset of setups")
+    parser.add_argument("--skip-peers", action="store_true",
+                        help="do not measure highway-env and EnvPool")
+    parser.add_argument("--highway-env-steps", type=int, default=None,
+                        help="env.step calls per repeat for highway-env (default: 30 for "
+                             "highway-v0 and multi-agent, 150 for highway-fast-v0)")
+    parser.add_argument("--envpool-num-envs", type=int, default=1024)
+    parser.add_argument("--envpool-threads", type=int, default=2)
+    parser.add_argument("--envpool-steps", type=int, default=50,
+                        help="batched step calls per repeat for EnvPool")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", default=None,
+                        help="write <out>.json and <out>.md, e.g. "
+                             "bench/results/env_throughput")
+    args = parser.parse_args(argv)
+    if args.repeats < 1 or args.warmup < 0 or (args.steps is not None and args.steps < 1):
+        parser.error("--repeats and --steps must be >= 1, --warmup >= 0")
+    if any(n < 1 for n in args.num_envs):
+        parser.error("--num-envs must be >= 1")
+    return args
+
+
+def main(argv=None) -> dict[str, Any]:
+    args = parse_args(argv)
+    t_start = time.perf_counter()
+
+    def log(msg: str) -> None:
+        print(f"[{time.perf_counter() - t_start:6.1f}s] {msg}", flush=True)
+
+    hw = hardware_info()
+    log(f"hardware: {hardware_line(hw)}")
+    if args.repeats < 3:
+        log(f"note: --repeats {args.repeats} < 3; the medians are not robust")
+
+    combos = [(c, n) for c in args.envs for n in args.num_envs]
+    results = []
+    log(f"jaxhighway: {len(combos)} measurements, {args.repeats} timed runs each")
+    for i, (case, num_envs) in enumerate(combos, 1):
+        steps = args.steps or default_steps(case, num_envs)
+        log(f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
+            f"({num_envs * steps:,} env-steps/run)")
+        r = bench_jaxhighway(case, num_envs, steps, args.repeats, args.warmup, args.seed, log)
+        first = ", ".join(f"{s:.2f}" for s in r["first_run_s"]) or "-"
+        log(f"    compile {r['compile_s']:.1f} s, init {r['init_s']:.1f} s, first run "
+            f"{first} s -> median {r['env_steps_per_s']:,.1f} env-steps/s "
+            f"({r['episodes_finished_in_timed_runs']} episodes finished)")
+        results.append(r)
+
+    peers = []
+    if not args.skip_peers:
+        log("peers:")
+        peers = bench_peers(args.envs, args, log)
+    ratios = compute_ratios(results, peers)
+
+    hw["load_avg_end"] = _load_avg()
+    report = {
+        "hardware": hw,
+        "args": vars(args),
+        "jaxhighway": results,
+        "peers": peers,
+        "ratios": ratios,
+        "total_wall_s": time.perf_counter() - t_start,
+    }
+    md = tables(report)
+    print()
+    print(md, end="", flush=True)
+    if args.out:
+        json_path, md_path = _out_paths(args.out)
+        json_path.parent.mkdir(parents=True, exist_ok=True)
+        json_path.write_text(json.dumps(report, indent=2) + "\n")
+        md_path.write_text(md)
+        log(f"wrote {json_path} and {md_path}")
+    return report
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,141 @@
+"""Train IPPO (one shared policy) on multi-agent highway-v0, then evaluate it.
+
+Default: 3 controlled vehicles among 10 IDM vehicles, DiscreteMetaAction, Kinematics,
+1024 envs; about 8-9 minutes on a 2-core CPU, compilation and evaluation included.
+Training runs in jitted chunks of updates with one progress line per chunk. Writes into
+`--run-dir`: config.json + checkpoint.msgpack (reload with examples/evaluate.py),
+metrics.csv (per update and seed), progress.csv (per chunk), learning_curve.png and
+summary.json (train timings, greedy eval and random/idle baselines on the same episodes).
+
+    python examples/train_ippo.py --num-envs 1024
+"""
+
+import csv
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+import tyro
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from algos import ippo  # noqa: E402
+
+
+@dataclasses.dataclass(frozen=True)
+class Args(ippo.Config):
+    run_dir: str | None = None
+    """Output folder (default: runs/ippo_<env_id>__<seed>__<timestamp>)."""
+    updates_per_chunk: int = 6
+    """PPO updates per jitted chunk (one progress line per chunk); total updates are
+    rounded down to a multiple of it."""
+    eval_episodes: int = 512
+    """Evaluation episodes per policy (greedy and the random/idle baselines)."""
+    eval_seed: int = 10_000
+    """Seed of the evaluation episodes (shared by all policies)."""
+
+
+def plot_curve(path: Path, history: dict[str, np.ndarray], results: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = [("episode_return", "mean per-agent return"), ("crash_rate", "per-agent crash rate"),
+              ("speed", "mean speed [m/s]")]  # fmt: skip
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for ax, (key, title) in zip(axes, panels, strict=True):
+        for s, (x, y) in enumerate(zip(history["env_steps"], history[key], strict=True)):
+            ax.plot(x, y, label=f"train seed {s}")
+        eval_key = {"episode_return": "return"}.get(key, key)
+        for (policy, r), style in zip(results.items(), ("-", "--", ":"), strict=True):
+            ax.axhline(r[eval_key], color="k", ls=style, lw=0.8, label=f"eval {policy}")
+        ax.set(title=title, xlabel="env steps")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def main():
+    t_start = time.perf_counter()
+    args = tyro.cli(Args)
+    steps_per_update = args.num_envs * args.num_steps
+    num_updates = max(args.total_timesteps // steps_per_update, 1)
+    chunk = min(args.updates_per_chunk, num_updates)
+    num_updates -= num_updates % chunk
+    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(ippo.Config)}
+    config = ippo.Config(**{**fields, "total_timesteps": num_updates * steps_per_update})
+    run_dir = Path(args.run_dir or f"runs/ippo_{args.env_id}__{args.seed}__{int(time.time())}")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    print(f"{num_updates} updates x {steps_per_update} env steps, {args.num_seeds} seed(s) -> {run_dir}")
+
+    fns = ippo.make_train_fns(config)
+    keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
+    t0 = time.perf_counter()
+    runner_state = jax.block_until_ready(jax.jit(jax.vmap(fns.init))(keys))
+    run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.update_step, rs, None, chunk))
+    run_chunk = jax.jit(run_chunk, donate_argnums=0).lower(runner_state).compile()
+    compile_time = time.perf_counter() - t0
+    print(f"compiled in {compile_time:.1f} s")
+
+    history, t_train = {}, time.perf_counter()
+    with open(run_dir / "metrics.csv", "w", newline="") as f_m, \
+         open(run_dir / "progress.csv", "w", newline="") as f_p:  # fmt: skip
+        metrics_csv, progress_csv = csv.writer(f_m), csv.writer(f_p)
+        progress_csv.writerow(["chunk", "env_steps", "wall_s", "env_steps_per_s", "return", "crash_rate", "speed"])
+        for c in range(num_updates // chunk):
+            t0 = time.perf_counter()
+            runner_state, metrics = jax.block_until_ready(run_chunk(runner_state))
+            dt = time.perf_counter() - t0
+            m = jax.tree.map(np.asarray, metrics)  # (num_seeds, chunk) each
+            if c == 0:
+                metrics_csv.writerow(["seed", "update", *m])
+            for s in range(config.num_seeds):
+                for u in range(chunk):
+                    metrics_csv.writerow([s, c * chunk + u, *(m[k][s, u] for k in m)])
+            for k, v in m.items():
+                history[k] = np.concatenate([history[k], v], axis=1) if k in history else v
+            w = np.maximum(m["episodes"], 1)  # weight rollouts by finished episodes
+            ret, crash = (float(np.sum(m[k] * w) / np.sum(w)) for k in ("episode_return", "crash_rate"))
+            steps, sps = int(m["env_steps"][0, -1]), chunk * steps_per_update * config.num_seeds / dt
+            progress_csv.writerow([c, steps, round(time.perf_counter() - t_train, 2), round(sps), ret, crash, float(m["speed"].mean())])
+            f_m.flush(), f_p.flush()
+            print(f"[{c + 1:>3}/{num_updates // chunk}] env steps {steps:>9,d} | {sps:>6,.0f} env-steps/s | "
+                  f"return {ret:6.2f} | crash {crash:6.1%} | speed {m['speed'].mean():5.2f} | entropy {m['entropy'].mean():.3f}")  # fmt: skip
+    train_time = time.perf_counter() - t_train
+
+    network_params = runner_state.train_state.params
+    ippo.save_checkpoint(run_dir, config, network_params)
+    t0 = time.perf_counter()
+    results = ippo.evaluate_policies(config, network_params, args.eval_episodes, args.eval_seed)
+    eval_time = time.perf_counter() - t0
+    plot_curve(run_dir / "learning_curve.png", history, results)
+    env_steps = num_updates * steps_per_update * config.num_seeds
+    summary = {
+        "train": {
+            "env_steps": env_steps,
+            "agent_steps": env_steps * config.controlled_vehicles,
+            "wall_time_s": round(train_time + compile_time, 2),
+            "compile_time_s": round(compile_time, 2),
+            "train_loop_s": round(train_time, 2),
+            "env_steps_per_s": round(env_steps / train_time, 1),
+            "num_updates": num_updates,
+            "num_seeds": config.num_seeds,
+        },
+        "eval": results["greedy"],
+        "baselines": {"random": results["random"], "idle": results["idle"]},
+        "eval_time_s": round(eval_time, 2),
+        "total_wall_time_s": round(time.perf_counter() - t_start, 2),
+        "config": dataclasses.asdict(config),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"\ntrain {train_time:.0f} s + compile {compile_time:.0f} s, {summary['train']['env_steps_per_s']:,.0f} env-steps/s; "
+          f"eval {eval_time:.0f} s; total {summary['total_wall_time_s']:.0f} s")  # fmt: skip
+    print(f"eval over {args.eval_episodes} episodes (per-agent metrics):\n{ippo.format_table(results)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,128 @@
+"""`python -m parity`: lock-step parity of jaxhighway against highway-env on configs x seeds.
+
+Runs in float64. Prints a table and writes it as JSON and Markdown. Examples:
+
+    python -m parity --seeds 20
+    python -m parity --suite highway-v0 multi-agent --seeds 200 --out parity/results
+    python -m parity --config my_config.json --env-id highway-v0 --seeds 50
+"""
+
+import argparse
+import json
+import os
+import sys
+import time
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+from parity.lockstep import run_episode  # noqa: E402
+
+MULTI_AGENT = {
+    "controlled_vehicles": 3,
+    "vehicles_count": 10,
+    "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+    "observation": {
+        "type": "MultiAgentObservation",
+        "observation_config": {"type": "Kinematics"},
+    },
+}
+SUITE = {
+    "highway-v0": ("highway-v0", {}),
+    "highway-fast-v0": ("highway-fast-v0", {}),
+    "multi-agent": ("highway-v0", MULTI_AGENT),
+    "3-lanes-dense": (
+        "highway-v0",
+        {"lanes_count": 3, "vehicles_count": 30, "vehicles_density": 1.5, "initial_lane_id": 1},
+    ),
+    "5-lanes-2hz": (
+        "highway-fast-v0",
+        {"lanes_count": 5, "policy_frequency": 2, "ego_spacing": 1.2, "duration": 20},
+    ),
+}
+
+
+def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
+    results = []
+    start = time.time()
+    for i, seed in enumerate(range(seed0, seed0 + seeds)):
+        results.append(run_episode(env_id, config, seed, policy, until_truncated=until_truncated))
+        r = results[-1]
+        status = "ok" if r.first_divergence is None else f"DIVERGED at step {r.first_divergence}"
+        print(f"  [{name}] seed {seed} ({i + 1}/{seeds}): {r.steps} steps, {status}", flush=True)
+        if r.first_divergence is not None:
+            for m in r.mismatches[:3]:
+                print(f"      {m}", flush=True)
+    diverged = [r for r in results if r.first_divergence is not None]
+    row = {
+        "config": name,
+        "env_id": env_id,
+        "policy": policy,
+        "seeds": seeds,
+        "steps": sum(r.steps for r in results),
+        "crashed_episodes": sum(r.terminated_step is not None for r in results),
+        "wall_s": round(time.time() - start, 1),
+        **{
+            f"max_{f}_error": max(r.max_errors[f] for r in results)
+            for f in ("position", "speed", "heading", "obs", "reward")
+        },
+        "diverged_seeds": [r.seed for r in diverged],
+        "first_divergence_steps": [r.first_divergence for r in diverged],
+    }
+    return row
+
+
+def to_markdown(rows):
+    head = (
+        "| config | policy | seeds | steps | crashes | max pos err [m] | max speed err | "
+        "max heading err | max obs err | max reward err | diverged seeds | first divergence |"
+    )
+    lines = [head, "|" + "---|" * 12]
+    for r in rows:
+        lines.append(
+            f"| {r['config']} | {r['policy']} | {r['seeds']} | {r['steps']} | "
+            f"{r['crashed_episodes']} | {r['max_position_error']:.1e} | "
+            f"{r['max_speed_error']:.1e} | {r['max_heading_error']:.1e} | "
+            f"{r['max_obs_error']:.1e} | {r['max_reward_error']:.1e} | "
+            f"{len(r['diverged_seeds'])} | {r['first_divergence_steps'] or '-'} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(prog="python -m parity", description=__doc__.split("\n")[0])
+    p.add_argument("--suite", nargs="*", default=list(SUITE), choices=list(SUITE),
+                   help="named configs to run (default: all)")
+    p.add_argument("--config", help="JSON file with a highway-env config dict (adds a row)")
+    p.add_argument("--env-id", default="highway-v0", help="env id for --config")
+    p.add_argument("--seeds", type=int, default=10, help="seeds per config")
+    p.add_argument("--seed0", type=int, default=0, help="first seed")
+    p.add_argument("--policy", nargs="*", default=["random"], choices=["random", "idle", "lanes"],
+                   help="action sequences (each gives a row per config)")
+    p.add_argument("--until-truncated", action="store_true",
+                   help="keep stepping after the ego crashes, up to the time limit")
+    p.add_argument("--out", default="parity/results", help="directory for JSON and Markdown")
+    args = p.parse_args(argv)
+    configs = [(n, *SUITE[n]) for n in args.suite]
+    if args.config:
+        with open(args.config) as f:
+            configs.append((os.path.basename(args.config), args.env_id, json.load(f)))
+    rows = []
+    for name, env_id, config in configs:
+        for policy in args.policy:
+            print(f"{name} ({policy}): {env_id} {config}", flush=True)
+            rows.append(run_config(name, env_id, config, args.seeds, policy, args.seed0,
+                                   args.until_truncated))
+    table = to_markdown(rows)
+    print(table)
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "parity.json"), "w") as f:
+        json.dump(rows, f, indent=1)
+    with open(os.path.join(args.out, "parity.md"), "w") as f:
+        f.write(table + "\n")
+    return 1 if any(r["diverged_seeds"] for r in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

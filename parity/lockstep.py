@@ -1,0 +1,135 @@
+"""Lock-step runs: highway-env and jaxhighway stepped with the same actions, compared at every
+env step (and optionally every frame)."""
+
+import dataclasses
+import functools
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+from parity.compare import compare_vehicles
+from parity.state_translate import from_highway_env, state_from_highway_env
+
+Policy = Callable[[int, np.random.Generator], Any]
+
+
+def make_policy(name: str, num_agents: int, multi_agent: bool) -> Policy:
+    """Action sequence generator: "random", "idle" or "lanes" (scripted lane changes)."""
+    script = (0, 1, 1, 3, 2, 2, 1, 4, 0, 1)
+
+    def one(t: int, rng: np.random.Generator) -> np.ndarray:
+        if name == "random":
+            return rng.integers(5, size=num_agents)
+        if name == "idle":
+            return np.ones(num_agents, np.int64)
+        if name == "lanes":
+            return np.array([script[(t + k) % len(script)] for k in range(num_agents)])
+        raise ValueError(f"unknown policy {name!r}; allowed: 'random', 'idle', 'lanes'")
+
+    def policy(t, rng):
+        a = one(t, rng)
+        return tuple(int(x) for x in a) if multi_agent else int(a[0])
+
+    return policy
+
+
+@dataclasses.dataclass
+class EpisodeResult:
+    """Outcome of one lock-step episode.
+
+    Attributes:
+        seed: highway-env reset seed.
+        steps: env steps run.
+        max_errors: max error per field over the episode (position [m], heading, speed,
+            obs, reward).
+        first_divergence: first step with a discrete mismatch or a continuous error above
+            tolerance, or None.
+        mismatches: messages of the first diverging step.
+        terminated_step, truncated_step: step at which highway-env ended the episode.
+    """
+
+    seed: int
+    steps: int
+    max_errors: dict[str, float]
+    first_divergence: int | None
+    mismatches: list[str]
+    terminated_step: int | None
+    truncated_step: int | None
+
+
+@functools.cache
+def _jitted_step(env):
+    return jax.jit(env.step_env)
+
+
+def run_episode(
+    env_id: str,
+    config: dict | None,
+    seed: int,
+    policy: str = "random",
+    atol_position: float = 1e-6,
+    atol_obs: float = 1e-6,
+    atol_reward: float = 1e-9,
+    until_truncated: bool = False,
+) -> EpisodeResult:
+    """Reset highway-env with `seed`, mirror it in jaxhighway, and step both to the end.
+
+    Each step compares every vehicle's position, heading, speed, lane, target lane and
+    crashed flag, the observation, agent 0's reward against highway-env's scalar reward,
+    and terminated/truncated. The run stops at the first divergence, or at the end of
+    highway-env's episode (with `until_truncated`, it keeps stepping after a crash until
+    the time limit, as highway-env allows).
+    """
+    import gymnasium as gym
+    import highway_env  # noqa: F401  (registers the envs)
+
+    hw = gym.make(env_id, config=config or {})
+    hw.reset(seed=seed)
+    env, params, state = from_highway_env(hw)
+    step_fn = _jitted_step(env)
+    act = make_policy(policy, env.num_agents, env.env_config.multi_agent_action)
+    rng = np.random.default_rng(seed)
+    key = jax.random.key(0)
+    max_errors = {f: 0.0 for f in ("position", "heading", "speed", "obs", "reward")}
+    result = EpisodeResult(seed, 0, max_errors, None, [], None, None)
+    t = 0
+    while True:
+        action = act(t, rng)
+        obs_h, reward_h, terminated_h, truncated_h, _ = hw.step(action)
+        obs, state, reward, terminated, truncated, _ = step_fn(
+            key, state, np.asarray(action), params
+        )
+        errors, mismatches = compare_vehicles(
+            t, state.vehicles, state_from_highway_env(hw).vehicles, atol_position
+        )
+        obs_err = float(np.max(np.abs(np.asarray(obs) - np.asarray(obs_h))))
+        reward0 = float(np.asarray(reward).reshape(-1)[0])
+        terminated0 = bool(np.asarray(terminated).reshape(-1)[0])
+        truncated0 = bool(np.asarray(truncated).reshape(-1)[0])
+        errors.update(obs=obs_err, reward=abs(reward0 - float(reward_h)))
+        if obs_err > atol_obs:
+            mismatches.append(f"step {t}, obs: max error {obs_err:.3g}")
+        if errors["reward"] > atol_reward:
+            mismatches.append(f"step {t}, reward: {reward0} vs {float(reward_h)}")
+        if terminated0 != terminated_h or truncated0 != truncated_h:
+            mismatches.append(
+                f"step {t}, terminated/truncated: {terminated0}/{truncated0} vs "
+                f"{terminated_h}/{truncated_h}"
+            )
+        for f, e in errors.items():
+            max_errors[f] = max(max_errors[f], e)
+        result.steps = t + 1
+        if mismatches:
+            result.first_divergence, result.mismatches = t, mismatches
+            break
+        if terminated_h and result.terminated_step is None:
+            result.terminated_step = t
+        if truncated_h:
+            result.truncated_step = t
+        if truncated_h or (terminated_h and not until_truncated):
+            break
+        t += 1
+    hw.close()
+    return result

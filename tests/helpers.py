@@ -1,0 +1,315 @@
+"""Shared helpers for the core-simulator tests.
+
+- highway-env set-up and writing arbitrary states into its vehicles;
+- comparisons whose failure messages name the case, the field and both values;
+- thin adapters around jaxhighway kernels whose signatures are being changed
+  (neighbours, collisions, MOBIL), so that only this file needs updating when they do.
+
+x64: `jax.enable_x64(True)` is a context manager in jax 0.10 (`jax.experimental.enable_x64`
+no longer exists). Inside it, dtype canonicalisation gives float64, `jaxhighway.utils.
+float_dtype()` returns float64 and `jaxhighway.make` builds float64 params, so every x64
+test makes its env, params and arrays inside the context.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+LANE = ("0", "1")  # highway-env's single road segment
+
+
+# --------------------------------------------------------------------------- precision
+@contextlib.contextmanager
+def x64() -> Iterator[None]:
+    """Run the body with `jax_enable_x64` on (restored afterwards)."""
+    with jax.enable_x64(True):
+        assert jnp.zeros(()).dtype == jnp.float64
+        yield
+
+
+@contextlib.contextmanager
+def precision(name: str) -> Iterator[None]:
+    """`"x64"` or `"float32"` (the process default)."""
+    if name == "x64":
+        with x64():
+            yield
+    else:
+        with jax.enable_x64(False):
+            assert jnp.zeros(()).dtype == jnp.float32
+            yield
+
+
+# --------------------------------------------------------------------------- highway-env
+def make_hw(env_id: str = "highway-v0", config: dict | None = None, seed: int = 0):
+    """A reset highway-env env (the gymnasium wrapper; use `.unwrapped` for state)."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id, config=dict(config or {}))
+    env.reset(seed=seed)
+    return env
+
+
+def lane_id(k) -> tuple:
+    return (*LANE, int(k))
+
+
+def set_vehicle(
+    road,
+    v,
+    position=None,
+    heading=None,
+    speed=None,
+    target_lane=None,
+    target_speed=None,
+    delta=None,
+    timer=None,
+    crashed=None,
+    impact="keep",
+) -> None:
+    """Overwrite a highway-env vehicle's state and refresh its closest lane, as
+    `Vehicle.on_state_update` does after a step."""
+    if position is not None:
+        v.position = np.array(position, dtype=np.float64)
+    if heading is not None:
+        v.heading = float(heading)
+    if speed is not None:
+        v.speed = float(speed)
+    if target_lane is not None:
+        v.target_lane_index = lane_id(target_lane)
+    if target_speed is not None:
+        v.target_speed = float(target_speed)
+    if delta is not None:
+        v.DELTA = float(delta)
+    if timer is not None:
+        v.timer = float(timer)
+    if crashed is not None:
+        v.crashed = bool(crashed)
+    if not (isinstance(impact, str) and impact == "keep"):
+        v.impact = None if impact is None else np.array(impact, dtype=np.float64)
+    v.lane_index = road.network.get_closest_lane_index(v.position, v.heading)
+    v.lane = road.network.get_lane(v.lane_index)
+
+
+def slot_of(road, vehicle) -> int:
+    """List index of a vehicle in `road.vehicles`, -1 for None."""
+    if vehicle is None:
+        return -1
+    for i, v in enumerate(road.vehicles):
+        if v is vehicle:
+            return i
+    raise AssertionError("vehicle not on the road")
+
+
+def stack_trees(trees: list):
+    """Stack a list of identically structured pytrees along a new leading axis."""
+    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+
+
+# --------------------------------------------------------------------------- comparisons
+def _fmt_inputs(inputs: dict | None, idx) -> str:
+    if not inputs:
+        return ""
+    parts = []
+    for k, a in inputs.items():
+        a = np.asarray(a)
+        parts.append(f"{k}={a[idx].tolist() if a.ndim else a.tolist()!r}")
+    return "; inputs at that case: " + ", ".join(parts)
+
+
+def assert_close(
+    name: str,
+    got,
+    want,
+    atol: float = 1e-12,
+    rtol: float = 1e-12,
+    inputs: dict | None = None,
+) -> None:
+    """|got - want| <= atol + rtol |want| elementwise (equal NaNs/infs pass).
+
+    The message names the field, the number of mismatches, the worst case index and
+    both values, plus the inputs at that case.
+    """
+    got = np.asarray(got, dtype=np.float64)
+    want = np.asarray(want, dtype=np.float64)
+    assert got.shape == want.shape, f"{name}: shape {got.shape} (jaxhighway) vs {want.shape}"
+    with np.errstate(invalid="ignore"):
+        same = (got == want) | (np.isnan(got) & np.isnan(want))
+        err = np.where(same, 0.0, np.abs(got - want))
+        tol = atol + rtol * np.abs(want)
+        bad = ~(err <= tol)
+    if bad.any():
+        excess = np.where(bad, np.nan_to_num(err / np.maximum(tol, 1e-300), nan=np.inf), -1)
+        idx = np.unravel_index(int(np.argmax(excess)), bad.shape)
+        raise AssertionError(
+            f"{name}: {int(bad.sum())}/{bad.size} cases differ beyond atol={atol:g} "
+            f"rtol={rtol:g}; worst at case {tuple(int(i) for i in idx)}: "
+            f"jaxhighway={got[idx]!r} highway-env={want[idx]!r} "
+            f"|diff|={abs(got[idx] - want[idx]):.3g}" + _fmt_inputs(inputs, idx[0])
+        )
+
+
+def assert_bools(
+    name: str,
+    got,
+    want,
+    near=None,
+    inputs: dict | None = None,
+    max_near_fraction: float = 0.01,
+) -> None:
+    """Booleans equal, except where `near` (within ~1e-9 of a decision threshold)."""
+    got = np.asarray(got).astype(bool)
+    want = np.asarray(want).astype(bool)
+    assert got.shape == want.shape, f"{name}: shape {got.shape} (jaxhighway) vs {want.shape}"
+    near = np.zeros_like(got) if near is None else np.asarray(near, bool)
+    assert near.mean() <= max_near_fraction, (
+        f"{name}: {near.sum()} of {near.size} cases are within the threshold margin; "
+        "the test inputs are degenerate"
+    )
+    bad = (got != want) & ~near
+    if bad.any():
+        idx = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        raise AssertionError(
+            f"{name}: {int(bad.sum())}/{bad.size} decisions differ (away from any "
+            f"threshold); first at case {tuple(int(i) for i in idx)}: "
+            f"jaxhighway={bool(got[idx])} highway-env={bool(want[idx])}"
+            + _fmt_inputs(inputs, idx[0])
+        )
+
+
+def assert_equal(name: str, got, want, inputs: dict | None = None) -> None:
+    """Exact elementwise equality (ints, bools)."""
+    got, want = np.asarray(got), np.asarray(want)
+    assert got.shape == want.shape, f"{name}: shape {got.shape} (jaxhighway) vs {want.shape}"
+    bad = got != want
+    if bad.any():
+        idx = np.unravel_index(int(np.argmax(bad)), bad.shape)
+        raise AssertionError(
+            f"{name}: {int(bad.sum())}/{bad.size} differ; first at case "
+            f"{tuple(int(i) for i in idx)}: jaxhighway={got[idx]!r} highway-env={want[idx]!r}"
+            + _fmt_inputs(inputs, idx[0])
+        )
+
+
+def near_threshold(values, thresholds, eps: float = 1e-9):
+    """Whether any of `values` (arrays) is within eps of its threshold."""
+    out = None
+    for v, t in zip(values, thresholds, strict=True):
+        m = np.abs(np.asarray(v, np.float64) - t) <= eps
+        out = m if out is None else (out | m)
+    return out
+
+
+def hw_is_robust(fn: Callable, args: list, perturb: Callable, eps: float = 1e-9) -> bool:
+    """Whether highway-env's discrete result `fn(*args)` is unchanged under +-eps input
+    perturbations (`perturb(args, delta)` returns perturbed args): a case is away from
+    every decision threshold if so."""
+    base = fn(*args)
+    for d in (np.array([eps, 0.0]), np.array([-eps, 0.0]), np.array([0.0, eps]),
+              np.array([0.0, -eps]), np.array([eps, eps]), np.array([-eps, -eps])):  # fmt: skip
+        if fn(*perturb(args, d)) != base:
+            return False
+    return True
+
+
+# --------------------------------------------------------------------------- adapters
+# Kernels whose signatures may change while they are optimised: call them only from here.
+def jh_neighbours(position, lane, lanes_count: int):
+    """(front, rear) slots of every vehicle on query lanes `lane` (valid lane ids), -1
+    for none. Supports both the plain (position, lane) kernel and the sorted-index one."""
+    import inspect
+
+    from jaxhighway import neighbours as nb
+
+    params = list(inspect.signature(nb.neighbour_vehicles).parameters)
+    if params[0] == "position":
+        return nb.neighbour_vehicles(position, lane)
+    order = nb.initial_order(position[:, 0])
+    return nb.neighbour_vehicles(nb.neighbour_index(position, order, lanes_count), lane)
+
+
+def jh_corners(position, heading):
+    """(..., 4, 2) rectangle corners in highway-env's polygon order."""
+    from jaxhighway.collisions import rect_corners
+
+    return rect_corners(position, heading)
+
+
+def jh_polygons_intersecting(a, b, displacement_a, displacement_b):
+    """(intersecting, will_intersect, translation) of rectangles a, b (..., 4, 2)."""
+    from jaxhighway.collisions import polygons_intersecting
+
+    out = polygons_intersecting(a, b, displacement_a, displacement_b)
+    return out[0], out[1], out[2]
+
+
+def jh_mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params):
+    """MOBIL decision of every vehicle for its candidate lane given its neighbours."""
+    from jaxhighway import mobil as mb
+
+    if hasattr(mb.mobil, "__code__") and mb.mobil.__code__.co_varnames[0] == "vehicles":
+        return mb.mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params)
+    from jaxhighway import idm
+
+    table = idm.idm_table(vehicles, params)
+    self_free = idm.free_road_term(table[:, idm.RATIO], vehicles.delta, params)
+    return mb.mobil(
+        table, self_free, vehicles.delta, (cand_front, cand_rear), (old_front, old_rear), params
+    )
+
+
+def jh_pair_acceleration(vehicles, decider, ego, front, params):
+    """IDM acceleration that vehicle `decider` (its DELTA) predicts for slot `ego` behind
+    slot `front` (-1: no ego -> 0, no front -> free road)."""
+    from jaxhighway import idm
+
+    if hasattr(idm, "pair_acceleration"):
+        return idm.pair_acceleration(vehicles, decider, ego, front, params)
+    table = idm.idm_table(vehicles, params)
+    ego_rows, front_rows = idm.rows(table, ego), idm.rows(table, front)
+    free = idm.free_road_term(ego_rows[..., idm.RATIO], vehicles.delta[decider], params)
+    return idm.acceleration(free, ego_rows, front_rows, ego >= 0, front >= 0, params)
+
+
+def jh_idm_act(vehicles, params, lanes_count: int):
+    """(vehicles with new targets/timers, steering, acceleration) of the traffic for one
+    frame. If the kernel no longer returns the steering, it is the lane controller's
+    command towards the new target, as in `IDMVehicle.act`."""
+    import inspect
+
+    from jaxhighway import mobil as mb
+    from jaxhighway.controller import steering_control
+
+    if "index" not in inspect.signature(mb.idm_act).parameters:
+        out = mb.idm_act(vehicles, params, lanes_count)
+    else:
+        from jaxhighway import neighbours as nb
+
+        order = nb.initial_order(vehicles.position[:, 0])
+        index = nb.neighbour_index(vehicles.position, order, lanes_count)
+        out = mb.idm_act(vehicles, index, params, lanes_count)
+    if len(out) == 3:
+        return out
+    new, acc = out
+    steering = steering_control(new.position, new.heading, new.speed, new.target_lane_index)
+    return new, steering, acc
+
+
+def hw_state(hw):
+    """jaxhighway EnvState of a highway-env env (as `parity.from_highway_env`, without
+    building a new env each time)."""
+    from jaxhighway.types import EnvState
+    from jaxhighway.utils import float_dtype
+    from parity.state_translate import vehicles_from_highway_env
+
+    u = hw.unwrapped
+    return EnvState(
+        vehicles=vehicles_from_highway_env(hw),
+        time=jnp.asarray(u.time, float_dtype()),
+        steps=jnp.asarray(u.steps, jnp.int32),
+    )

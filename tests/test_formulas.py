@@ -1,0 +1,623 @@
+"""jaxhighway's formulas against highway-env's own functions on thousands of random inputs.
+
+Everything here runs with jax_enable_x64 on (module-wide `x64` fixture). highway-env's
+functions are called on highway-env vehicles whose attributes are overwritten with random
+values; the jaxhighway kernels get the same values, vmapped. Tolerance 1e-12 (abs + rel);
+booleans must be equal except within 1e-9 of a decision threshold.
+"""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from highway_env import utils as hwu
+
+import helpers as H
+import jaxhighway
+from jaxhighway import controller as jctrl
+from jaxhighway import idm as jidm
+from jaxhighway import road as jroad
+from jaxhighway import utils as ju
+from parity import from_highway_env
+from parity.state_translate import vehicles_from_highway_env
+
+pytestmark = pytest.mark.usefixtures("x64")
+
+
+def _mix(rng, n, *parts):
+    """Concatenate (fraction, sampler) parts to n samples, shuffled."""
+    out = []
+    for frac, sampler in parts:
+        out.append(np.asarray(sampler(max(1, int(round(frac * n)))), np.float64))
+    x = np.concatenate(out)[:n]
+    if x.size < n:
+        x = np.concatenate([x, parts[0][1](n - x.size)])
+    return rng.permutation(x)
+
+
+# =========================================================================== utils
+def test_lmap():
+    rng = np.random.default_rng(0)
+    n = 5000
+    v = rng.uniform(-500, 500, n)
+    x0 = rng.uniform(-300, 50, n)
+    x1 = x0 + rng.uniform(0.1, 400, n)
+    y0 = rng.uniform(-5, 5, n)
+    y1 = y0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 10, n)
+    want = np.array([hwu.lmap(*a) for a in zip(v, zip(x0, x1), zip(y0, y1))])
+    got = jax.jit(lambda v, a, b, c, d: ju.lmap(v, (a, b), (c, d)))(v, x0, x1, y0, y1)
+    H.assert_close("lmap", got, want, inputs={"v": v, "x0": x0, "x1": x1, "y0": y0, "y1": y1})
+    # The constant ranges the env uses (observation normalisation, reward), under jit.
+    for x_rng, y_rng in [((-200.0, 200.0), (-1, 1)), ((-16.0, 16.0), (-1, 1)),
+                         ((-80.0, 80.0), (-1, 1)), ((20.0, 30.0), (0, 1)),
+                         ((-1.0, 0.5), (0, 1))]:  # fmt: skip
+        vv = np.concatenate([v, [0.0, x_rng[0], x_rng[1]]])
+        want = np.array([hwu.lmap(a, list(x_rng), list(y_rng)) for a in vv])
+        got = jax.jit(lambda a, x_rng=x_rng, y_rng=y_rng: ju.lmap(a, x_rng, y_rng))(vv)
+        H.assert_close(f"lmap{x_rng}->{y_rng}", got, want, inputs={"v": vv})
+
+
+def test_not_zero():
+    rng = np.random.default_rng(1)
+    n = 5000
+    eps_ulps = np.nextafter(0.01, 1.0), np.nextafter(0.01, 0.0)
+    x = _mix(
+        rng, n,
+        (0.4, lambda k: rng.uniform(-1, 1, k)),
+        (0.3, lambda k: rng.uniform(-0.02, 0.02, k)),
+        (0.2, lambda k: rng.uniform(-1e3, 1e3, k)),
+        (0.1, lambda k: rng.choice([0.0, -0.0, 0.01, -0.01, *eps_ulps,
+                                    -eps_ulps[0], -eps_ulps[1], 1e-300, -1e-300], k)),
+    )  # fmt: skip
+    for eps in (1e-2, 0.5):
+        want = np.array([hwu.not_zero(float(a), eps) for a in x])
+        got = jax.jit(lambda a, eps=eps: ju.not_zero(a, eps))(x)
+        H.assert_close(f"not_zero(eps={eps})", got, want, atol=0, rtol=0, inputs={"x": x})
+
+
+def test_wrap_to_pi():
+    rng = np.random.default_rng(2)
+    n = 5000
+    x = _mix(
+        rng, n,
+        (0.6, lambda k: rng.uniform(-50, 50, k)),
+        (0.2, lambda k: rng.uniform(-4, 4, k)),
+        (0.2, lambda k: rng.integers(-12, 13, k) * np.pi),
+    )  # fmt: skip
+    want = np.array([hwu.wrap_to_pi(float(a)) for a in x])
+    got = np.asarray(jax.jit(ju.wrap_to_pi)(x))
+    # At the discontinuity (x = (2k + 1) pi) both -pi and ~pi are correct answers; compare
+    # there modulo 2 pi.
+    at_jump = np.abs(np.abs(want) - np.pi) < 1e-9
+    got_cmp = np.where(at_jump & (np.abs(got - want) > np.pi), got - np.sign(got) * 2 * np.pi, got)
+    H.assert_close("wrap_to_pi", got_cmp, want, inputs={"x": x})
+    assert np.all((got >= -np.pi) & (got <= np.pi))
+
+
+# =========================================================================== road
+@pytest.mark.parametrize("lanes_count", [1, 3, 4, 5])
+def test_lane_coordinates_on_lane_reachability(lanes_count):
+    hw = H.make_hw("highway-v0", {"lanes_count": lanes_count, "vehicles_count": 1})
+    net = hw.unwrapped.road.network
+    rng = np.random.default_rng(10 + lanes_count)
+    n = 3000
+    k = rng.integers(0, lanes_count, n)
+    x = _mix(
+        rng, n,
+        (0.6, lambda m: rng.uniform(-20, 10020, m)),
+        (0.4, lambda m: rng.choice([-5.0, 0.0, 9997.5, 10000.0, 10005.0], m)
+         + rng.choice([0.0, 0.0, 1e-7, -1e-7, 0.5, -0.5], m)),
+    )  # fmt: skip
+    y = _mix(
+        rng, n,
+        (0.6, lambda m: rng.uniform(-12, 4 * lanes_count + 8, m)),
+        (0.4, lambda m: 4.0 * rng.integers(0, lanes_count, m)
+         + rng.choice([2.0, -2.0, 3.0, -3.0, 8.0, -8.0, 2.0 + 1e-9, -3.0 - 1e-9], m)),
+    )  # fmt: skip
+    heading = rng.uniform(-10, 10, n)
+    pos = np.stack([x, y], -1)
+    want = {f: [] for f in ("s", "r", "on", "on1", "reach", "closest", "on_road")}
+    for p, kk, h in zip(pos, k, heading):
+        lane = net.get_lane(H.lane_id(kk))
+        s, r = lane.local_coordinates(p)
+        want["s"].append(s)
+        want["r"].append(r)
+        want["on"].append(lane.on_lane(p))
+        want["on1"].append(lane.on_lane(p, margin=1))
+        want["reach"].append(lane.is_reachable_from(p))
+        closest = net.get_closest_lane_index(p, h)
+        want["closest"].append(closest[2])
+        want["on_road"].append(net.get_lane(closest).on_lane(p))
+
+    @jax.jit
+    def f(pos, k, heading):
+        s, r = jroad.local_coordinates(pos, k)
+        closest = jroad.closest_lane_index(pos, heading, lanes_count)
+        return {
+            "s": s, "r": r, "on": jroad.on_lane(s, r), "on1": jroad.on_lane(s, r, margin=1.0),
+            "reach": jroad.is_reachable_from(s, r), "closest": closest,
+            "on_road": jroad.is_on_road(pos, closest),
+        }  # fmt: skip
+
+    got = f(pos, k, heading)
+    inputs = {"x": x, "y": y, "lane": k, "heading": heading}
+    # Straight lanes along x: local coordinates are exact (s = x, r = y - 4k), so every
+    # comparison, even exactly at a threshold, must agree bit for bit.
+    H.assert_close("local_coordinates.s", got["s"], want["s"], atol=0, rtol=0, inputs=inputs)
+    H.assert_close("local_coordinates.r", got["r"], want["r"], atol=0, rtol=0, inputs=inputs)
+    for name in ("on", "on1", "reach", "on_road"):
+        H.assert_bools(name, got[name], want[name], inputs=inputs)
+    H.assert_equal("closest_lane_index", got["closest"], want["closest"], inputs=inputs)
+
+
+# =========================================================================== IDM
+def _idm_cases(rng, n):
+    near0 = lambda m: rng.uniform(-0.02, 0.02, m)  # noqa: E731
+    return {
+        "delta": _mix(rng, n, (0.9, lambda m: rng.uniform(3.5, 4.5, m)), (0.1, lambda m: np.full(m, 4.0))),
+        "x": rng.uniform(0, 1000, n),
+        "d": _mix(rng, n, (0.8, lambda m: rng.uniform(-5, 120, m)), (0.15, near0),
+                  (0.05, lambda m: np.zeros(m))),
+        "y": rng.uniform(-2, 14, n),
+        "fy": rng.uniform(-2, 14, n),
+        "h": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)), (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
+        "fh": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)), (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
+        "v": _mix(rng, n, (0.9, lambda m: rng.uniform(-5, 45, m)), (0.1, near0)),
+        "fv": rng.uniform(-5, 45, n),
+        "target": _mix(rng, n, (0.8, lambda m: rng.uniform(-5, 45, m)), (0.1, near0),
+                       (0.1, lambda m: np.zeros(m))),
+    }  # fmt: skip
+
+
+def test_idm_acceleration_and_desired_gap():
+    hw = H.make_hw("highway-v0", {"vehicles_count": 3})
+    road = hw.unwrapped.road
+    decider, ego, front = road.vehicles[1], road.vehicles[2], road.vehicles[3]
+    env, params = jaxhighway.make("highway-v0")
+    rng = np.random.default_rng(20)
+    n = 4000
+    c = _idm_cases(rng, n)
+    want = {"acc": [], "acc_free": [], "gap": []}
+    for i in range(n):
+        decider.DELTA = c["delta"][i]
+        H.set_vehicle(road, ego, (c["x"][i], c["y"][i]), c["h"][i], c["v"][i],
+                      target_speed=c["target"][i])  # fmt: skip
+        H.set_vehicle(road, front, (c["x"][i] + c["d"][i], c["fy"][i]), c["fh"][i], c["fv"][i])
+        want["acc"].append(decider.acceleration(ego_vehicle=ego, front_vehicle=front))
+        want["acc_free"].append(decider.acceleration(ego_vehicle=ego, front_vehicle=None))
+        want["gap"].append(decider.desired_gap(ego, front))
+
+    @jax.jit
+    def f(c):
+        direction = jnp.stack([jnp.cos(c["h"]), jnp.sin(c["h"])], -1)
+        velocity = c["v"][:, None] * direction
+        f_velocity = c["fv"][:, None] * jnp.stack([jnp.cos(c["fh"]), jnp.sin(c["fh"])], -1)
+        fx = c["x"] + c["d"]
+
+        def acc(has_front):
+            return jidm.idm_acceleration(
+                c["delta"], c["v"], c["target"], c["x"], velocity, direction,
+                jnp.full(c["v"].shape, has_front), fx, f_velocity, params,
+            )  # fmt: skip
+
+        gap = jidm.desired_gap(c["v"], velocity, direction, f_velocity, params.idm)
+        return {"acc": acc(True), "acc_free": acc(False), "gap": gap}
+
+    # highway-env computes the front x as the float sum x + d too, so d is reproduced.
+    d_actual = (c["x"] + c["d"]) - c["x"]
+    c_jax = dict(c, d=d_actual)
+    got = f(c_jax)
+    for name in want:
+        H.assert_close(f"IDM {name}", got[name], want[name], inputs=c)
+
+
+def test_idm_pair_acceleration_slots():
+    """`pair_acceleration` on slot indices: missing ego (-1) gives 0, missing front the
+    free-road term, an MDP ego its target speed, and the decider's own DELTA is used."""
+    hw = H.make_hw("highway-v0", {"vehicles_count": 3})
+    u = hw.unwrapped
+    road = u.road
+    env, params = jaxhighway.make("highway-v0")
+    rng = np.random.default_rng(21)
+    n = 600
+    cases, states = [], []
+    for _ in range(n):
+        for v in road.vehicles:
+            H.set_vehicle(road, v, (rng.uniform(0, 120), rng.uniform(-1, 13)),
+                          rng.uniform(-0.3, 0.3), rng.uniform(0, 40))  # fmt: skip
+            if v is not road.vehicles[0]:
+                v.target_speed = rng.uniform(15, 35)
+                v.DELTA = rng.uniform(3.5, 4.5)
+        decider = int(rng.integers(1, 4))
+        ego = int(rng.choice([-1, 0, 1, 2, 3]))
+        front = int(rng.choice([-1, 0, 1, 2, 3]))
+        dv = road.vehicles[decider]
+        want = dv.acceleration(
+            ego_vehicle=None if ego < 0 else road.vehicles[ego],
+            front_vehicle=None if front < 0 else road.vehicles[front],
+        )
+        cases.append((decider, ego, front, want))
+        states.append(vehicles_from_highway_env(hw))
+    vehicles = H.stack_trees(states)
+    decider, ego, front, want = (np.array(a) for a in zip(*cases))
+    got = jax.jit(jax.vmap(lambda v, a, b, c: H.jh_pair_acceleration(v, a, b, c, params)))(
+        vehicles, decider, ego, front
+    )
+    H.assert_close("pair_acceleration", got, want,
+                   inputs={"decider": decider, "ego": ego, "front": front})  # fmt: skip
+
+
+# =========================================================================== controllers
+def test_steering_and_speed_control():
+    hw = H.make_hw("highway-v0", {"vehicles_count": 1})
+    road = hw.unwrapped.road
+    v = road.vehicles[1]  # an IDMVehicle: ControlledVehicle.steering_control
+    rng = np.random.default_rng(30)
+    n = 4000
+    near0 = lambda m: rng.uniform(-0.02, 0.02, m)  # noqa: E731
+    c = {
+        "x": rng.uniform(0, 2000, n),
+        "y": rng.uniform(-4, 16, n),
+        "h": _mix(rng, n, (0.6, lambda m: rng.uniform(-0.6, 0.6, m)), (0.4, lambda m: rng.uniform(-7, 7, m))),
+        "v": _mix(rng, n, (0.8, lambda m: rng.uniform(-40, 40, m)), (0.15, near0), (0.05, lambda m: np.zeros(m))),
+        "lane": rng.integers(0, 4, n),
+        "target_speed": rng.uniform(-10, 45, n),
+    }  # fmt: skip
+    want_steer, want_acc = [], []
+    for i in range(n):
+        H.set_vehicle(road, v, (c["x"][i], c["y"][i]), c["h"][i], c["v"][i])
+        want_steer.append(v.steering_control(H.lane_id(c["lane"][i])))
+        want_acc.append(v.speed_control(c["target_speed"][i]))
+    pos = np.stack([c["x"], c["y"]], -1)
+    got_steer = jax.jit(jctrl.steering_control)(pos, c["h"], c["v"], c["lane"])
+    got_acc = jax.jit(jctrl.speed_control)(c["v"], c["target_speed"])
+    H.assert_close("steering_control", got_steer, want_steer, inputs=c)
+    H.assert_close("speed_control", got_acc, want_acc, inputs=c)
+
+
+@pytest.mark.parametrize(
+    "target_speeds",
+    [[20.0, 25.0, 30.0], [10.0, 15.0, 20.0, 25.0, 30.0, 35.0], [0.0, 40.0], [18.0, 21.5, 25.0, 28.5]],
+)
+def test_speed_to_index(target_speeds):
+    hw = H.make_hw("highway-v0", {"vehicles_count": 1})
+    ego = hw.unwrapped.road.vehicles[0]
+    ts = np.asarray(target_speeds)
+    ego.target_speeds = ts
+    rng = np.random.default_rng(31)
+    n = 3000
+    mids = (ts[1:] + ts[:-1]) / 2
+    speed = _mix(
+        rng, n,
+        (0.7, lambda m: rng.uniform(ts[0] - 10, ts[-1] + 10, m)),
+        (0.2, lambda m: rng.choice(mids, m)),
+        (0.1, lambda m: rng.choice(ts, m)),
+    )  # fmt: skip
+    want = np.array([int(ego.speed_to_index(s)) for s in speed])
+    got = jax.jit(jctrl.speed_to_index)(speed, jnp.asarray(ts))
+    H.assert_equal(f"speed_to_index{target_speeds}", got, want, inputs={"speed": speed})
+
+
+# =========================================================================== SAT
+def test_polygon_intersection():
+    hw = H.make_hw("highway-v0", {"vehicles_count": 1})
+    road = hw.unwrapped.road
+    va, vb = road.vehicles[0], road.vehicles[1]
+    rng = np.random.default_rng(40)
+    n = 4000
+    rows = []
+    for i in range(n):
+        kind = rng.random()
+        pa = np.array([rng.uniform(0, 100), rng.uniform(0, 12)])
+        aligned = kind < 0.15
+        if aligned:  # highway-like: aligned, same lane, exact bumper distances
+            ha = hb = 0.0
+            pb = pa + np.array([rng.choice([-5.0, 5.0, 4.9, -4.9, 5.1, 6.0]), 0.0])
+        else:
+            pb = pa + np.array([rng.uniform(-7, 7), rng.uniform(-3.5, 3.5)])
+            small = kind < 0.7
+            ha = rng.uniform(-0.3, 0.3) if small else rng.uniform(-np.pi, np.pi)
+            hb = rng.uniform(-0.3, 0.3) if small else rng.uniform(-np.pi, np.pi)
+        sa, sb = rng.uniform(-5, 40), rng.uniform(-5, 40)
+        dt = rng.choice([1 / 15, 0.2])
+        H.set_vehicle(road, va, pa, ha, sa)
+        H.set_vehicle(road, vb, pb, hb, sb)
+        poly_a, poly_b = va.polygon(), vb.polygon()
+        da, db = va.velocity * dt, vb.velocity * dt
+        inter, will, trans = hwu.are_polygons_intersecting(poly_a, poly_b, da, db)
+
+        def flags(shift):
+            r = hwu.are_polygons_intersecting(poly_a, poly_b + shift, da, db)
+            return (r[0], r[1])
+
+        # Axis-aligned rectangles project exactly, so there even touching cases (a zero
+        # interval distance) must agree; elsewhere skip cases within 1e-9 of a flip.
+        robust = aligned or H.hw_is_robust(flags, [np.zeros(2)], lambda args, d: [args[0] + d])
+        rows.append((pa, ha, pb, hb, poly_a[:4], poly_b[:4], da, db, inter, will,
+                     np.zeros(2) if trans is None else trans, robust))  # fmt: skip
+    pa, ha, pb, hb, A, B, da, db, inter, will, trans, robust = (np.array(x) for x in zip(*rows))
+    g_inter, g_will, g_trans = jax.jit(jax.vmap(H.jh_polygons_intersecting))(A, B, da, db)
+    inputs = {"pos_a": pa, "heading_a": ha, "pos_b": pb, "heading_b": hb, "disp_a": da, "disp_b": db}
+    assert 0.1 < inter.mean() < 0.9 and 0.1 < will.mean() < 0.9, "degenerate SAT inputs"
+    H.assert_bools("SAT intersecting", g_inter, inter, near=~robust, inputs=inputs)
+    H.assert_bools("SAT will_intersect", g_will, will, near=~robust, inputs=inputs)
+    both = robust & np.asarray(g_will) & will
+    H.assert_close("SAT translation", np.where(both[:, None], g_trans, 0),
+                   np.where(both[:, None], trans, 0), inputs=inputs)  # fmt: skip
+    # The rectangles themselves.
+    corners = jax.jit(H.jh_corners)(np.concatenate([pa, pb]), np.concatenate([ha, hb]))
+    H.assert_close("rect_corners", corners, np.concatenate([A, B]),
+                   inputs={"position": np.concatenate([pa, pb])})  # fmt: skip
+
+
+# =========================================================================== neighbours, MOBIL
+def _randomize_road(hw, rng, x_span=(0.0, 80.0), y_jitter=1.8, tie_prob=0.05):
+    """Random positions/speeds/targets on every vehicle (ego: MDP targets on its grid)."""
+    u = hw.unwrapped
+    road = u.road
+    lanes = u.config["lanes_count"]
+    xs = []
+    for i, v in enumerate(road.vehicles):
+        lane = int(rng.integers(lanes))
+        x = xs[int(rng.integers(len(xs)))] if xs and rng.random() < tie_prob else rng.uniform(*x_span)
+        xs.append(x)
+        y = 4.0 * lane + rng.uniform(-y_jitter, y_jitter)
+        H.set_vehicle(road, v, (x, y), rng.uniform(-0.1, 0.1), rng.uniform(12, 34))
+        target = int(np.clip(v.lane_index[2] + rng.choice([-1, 0, 0, 1]), 0, lanes - 1))
+        v.target_lane_index = H.lane_id(target)
+        if i in [road.vehicles.index(c) for c in u.controlled_vehicles]:
+            idx = int(rng.integers(v.target_speeds.size))
+            v.speed_index = idx
+            v.target_speed = float(v.target_speeds[idx])
+        else:
+            v.target_speed = rng.uniform(18, 30)
+            v.DELTA = rng.uniform(3.5, 4.5)
+            v.timer = rng.uniform(0, 2)
+        v.crashed = False
+        v.impact = None
+
+
+def test_neighbour_vehicles():
+    hw = H.make_hw("highway-v0", {"vehicles_count": 9, "lanes_count": 3})
+    road = hw.unwrapped.road
+    rng = np.random.default_rng(50)
+    pos, lanes, want_f, want_r = [], [], [], []
+    for _ in range(150):
+        _randomize_road(hw, rng, tie_prob=0.2)
+        for shift in (-1, 0, 1):
+            q = np.array([int(np.clip(v.lane_index[2] + shift, 0, 2)) for v in road.vehicles])
+            f, r = zip(*(road.neighbour_vehicles(v, H.lane_id(k)) for v, k in zip(road.vehicles, q)))
+            pos.append([v.position for v in road.vehicles])
+            lanes.append(q)
+            want_f.append([H.slot_of(road, x) for x in f])
+            want_r.append([H.slot_of(road, x) for x in r])
+    pos, lanes = np.array(pos), np.array(lanes)
+    got_f, got_r = jax.jit(jax.vmap(lambda p, q: H.jh_neighbours(p, q, 3)))(pos, lanes)
+    H.assert_equal("neighbour front", got_f, np.array(want_f), inputs={"position": pos, "lane": lanes})
+    H.assert_equal("neighbour rear", got_r, np.array(want_r), inputs={"position": pos, "lane": lanes})
+
+
+def _hw_mobil_margins(v, lane):
+    """highway-env's two MOBIL decision quantities minus their thresholds."""
+    road = v.road
+    new_p, new_f = road.neighbour_vehicles(v, lane)
+    new_f_pred = v.acceleration(ego_vehicle=new_f, front_vehicle=v)
+    old_p, _ = road.neighbour_vehicles(v)
+    jerk = v.acceleration(ego_vehicle=v, front_vehicle=new_p) - v.acceleration(
+        ego_vehicle=v, front_vehicle=old_p
+    )
+    return new_f_pred + v.LANE_CHANGE_MAX_BRAKING_IMPOSED, jerk - v.LANE_CHANGE_MIN_ACC_GAIN
+
+
+def test_mobil_decisions():
+    """`IDMVehicle.mobil(lane)` for every traffic vehicle and side lane of random roads.
+    jaxhighway's MOBIL is fed highway-env's own neighbour slots, so this checks the
+    decision formula independently of the neighbour search."""
+    hw = H.make_hw("highway-v0", {"vehicles_count": 7, "lanes_count": 3})
+    road = hw.unwrapped.road
+    env, params = jaxhighway.make("highway-v0", {"vehicles_count": 7, "lanes_count": 3})
+    rng = np.random.default_rng(51)
+    states, nbrs, want, near, which = [], [], [], [], []
+    for _ in range(160):
+        _randomize_road(hw, rng, x_span=(0.0, 70.0))
+        states.append(vehicles_from_highway_env(hw))
+        old = [road.neighbour_vehicles(v) for v in road.vehicles]
+        per_side = []
+        for side in (-1, 1):
+            cand = [H.lane_id(int(np.clip(v.lane_index[2] + side, 0, 2))) for v in road.vehicles]
+            cf, cr = zip(*(road.neighbour_vehicles(v, c) for v, c in zip(road.vehicles, cand)))
+            per_side.append((
+                [H.slot_of(road, x) for x in cf], [H.slot_of(road, x) for x in cr],
+                [H.slot_of(road, o[0]) for o in old], [H.slot_of(road, o[1]) for o in old],
+            ))  # fmt: skip
+            w, nr, wh = [], [], []
+            for i, (v, c) in enumerate(zip(road.vehicles, cand)):
+                valid = i > 0 and c != v.lane_index
+                wh.append(valid)
+                w.append(bool(v.mobil(c)) if valid else False)
+                m = _hw_mobil_margins(v, c) if valid else (1.0, 1.0)
+                nr.append(min(abs(m[0]), abs(m[1])) < 1e-9)
+            want.append(w)
+            near.append(nr)
+            which.append(wh)
+        nbrs.append(per_side)
+    vehicles = H.stack_trees(states)
+    nb = np.array(nbrs)  # (trials, side, 4, N)
+
+    @jax.jit
+    def f(vehicles, nb):
+        return jnp.stack([
+            jax.vmap(lambda v, a, b, c, d: H.jh_mobil(v, a, b, c, d, params))(
+                vehicles, nb[:, s, 0], nb[:, s, 1], nb[:, s, 2], nb[:, s, 3])
+            for s in range(2)
+        ], axis=1)  # fmt: skip
+
+    got = np.asarray(f(vehicles, nb)).reshape(-1, nb.shape[-1])
+    want, near, which = np.array(want), np.array(near), np.array(which)
+    assert 0.05 < want[which].mean() < 0.95, f"degenerate MOBIL inputs ({want[which].mean()})"
+    H.assert_bools("MOBIL decision", np.where(which, got, False), want, near=near)
+
+
+def test_idm_act_matches_road_act():
+    """One `road.act()` (MOBIL with timers, the mid-change abort rule in list order,
+    steering and the clipped IDM command) against jaxhighway's `idm_act`."""
+    lanes = 3
+    cfg = {"vehicles_count": 9, "lanes_count": lanes}
+    hw = H.make_hw("highway-v0", cfg)
+    road = hw.unwrapped.road
+    env, params = jaxhighway.make("highway-v0", cfg)
+    rng = np.random.default_rng(52)
+    before, after_target, after_timer, steer, acc, acting = [], [], [], [], [], []
+    for _ in range(250):
+        _randomize_road(hw, rng, x_span=(0.0, 90.0), tie_prob=0.02)
+        for v in road.vehicles[1:]:
+            v.crashed = rng.random() < 0.05
+            v.action = {"steering": 0.0, "acceleration": 0.0}
+        before.append(vehicles_from_highway_env(hw))
+        road.act()
+        after_target.append([v.target_lane_index[2] for v in road.vehicles])
+        after_timer.append([getattr(v, "timer", 0.0) for v in road.vehicles])
+        steer.append([float(v.action["steering"]) for v in road.vehicles])
+        acc.append([float(v.action["acceleration"]) for v in road.vehicles])
+        acting.append([i > 0 and not v.crashed for i, v in enumerate(road.vehicles)])
+    vehicles = H.stack_trees(before)
+    new, g_steer, g_acc = jax.jit(jax.vmap(lambda v: H.jh_idm_act(v, params, lanes)))(vehicles)
+    acting = np.array(acting)
+    traffic = np.zeros_like(acting)
+    traffic[:, 1:] = True
+    H.assert_equal("target_lane_index after act", np.where(traffic, new.target_lane_index, 0),
+                   np.where(traffic, np.array(after_target), 0))  # fmt: skip
+    H.assert_close("timer after act", np.where(traffic, new.timer, 0),
+                   np.where(traffic, np.array(after_timer), 0))  # fmt: skip
+    H.assert_close("IDM steering", np.where(acting, g_steer, 0), np.where(acting, steer, 0))
+    H.assert_close("IDM acceleration", np.where(acting, g_acc, 0), np.where(acting, acc, 0))
+    changed = (np.array(after_target) != np.asarray(vehicles.target_lane_index)) & acting
+    assert changed.sum() > 20, "too few lane-change decisions/aborts to be a meaningful test"
+
+
+# =========================================================================== observation
+OBS_CONFIGS = {
+    "default": {},
+    "all_features_absolute_see_behind": {
+        "observation": {"type": "Kinematics", "features": list(jaxhighway.params.KINEMATICS_FEATURES),
+                        "absolute": True, "see_behind": True, "vehicles_count": 8, "clip": False},
+    },
+    "unnormalized_intentions": {
+        "observation": {"type": "Kinematics", "normalize": False, "observe_intentions": True,
+                        "features": ["presence", "x", "y", "vx", "vy", "heading", "cos_h",
+                                     "sin_h", "cos_d", "sin_d", "long_off", "lat_off", "ang_off"]},
+    },
+    "custom_range_3_lanes": {
+        "lanes_count": 3,
+        "observation": {"type": "Kinematics", "features_range": {"x": [-100, 100], "vx": [-20, 20]},
+                        "vehicles_count": 4, "features": ["presence", "vx", "x", "y"]},
+    },
+}  # fmt: skip
+
+
+@pytest.mark.parametrize("name", list(OBS_CONFIGS))
+def test_kinematics_observation(name):
+    cfg = {"vehicles_count": 11, **OBS_CONFIGS[name]}
+    hw = H.make_hw("highway-v0", cfg)
+    u = hw.unwrapped
+    road = u.road
+    lanes = u.config["lanes_count"]
+    env, params, _ = from_highway_env(hw)
+    rng = np.random.default_rng(60)
+    states, want = [], []
+    for t in range(220):
+        ego_x = rng.uniform(0, 400)
+        for i, v in enumerate(road.vehicles):
+            if i == 0:
+                x = ego_x
+            elif rng.random() < 0.1:  # exact ties in |dx| and the -10 m / 200 m limits
+                x = ego_x + rng.choice([5.0, -5.0, -10.0, 10.0, 199.0, -9.0])
+            else:
+                x = ego_x + rng.uniform(-60, 260)
+            y = rng.uniform(-3, 4 * lanes + 1) if rng.random() < 0.3 else 4.0 * rng.integers(lanes)
+            h = rng.uniform(-0.3, 0.3) if rng.random() < 0.8 else rng.uniform(-7, 7)
+            H.set_vehicle(road, v, (x, y), h, rng.uniform(-5, 40))
+        states.append(H.hw_state(hw))
+        want.append(u.observation_type.observe())
+    got = jax.jit(jax.vmap(env.observe))(H.stack_trees(states))
+    want = np.array(want)
+    assert got.dtype == jnp.float32 and got.shape == want.shape
+    H.assert_close(f"Kinematics obs [{name}]", got, want, atol=1e-6, rtol=0)
+    assert (want[:, 1:, 0] == 1).mean() > 0.3  # some vehicles observed
+
+
+def test_multi_agent_observation():
+    cfg = {
+        "controlled_vehicles": 2, "vehicles_count": 8,
+        "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+        "observation": {"type": "MultiAgentObservation", "observation_config": {"type": "Kinematics"}},
+    }  # fmt: skip
+    hw = H.make_hw("highway-v0", cfg)
+    u = hw.unwrapped
+    env, params, _ = from_highway_env(hw)
+    rng = np.random.default_rng(61)
+    states, want = [], []
+    for _ in range(150):
+        _randomize_road(hw, rng, x_span=(0.0, 150.0))
+        states.append(H.hw_state(hw))
+        want.append(np.stack(u.observation_type.observe()))
+    got = jax.jit(jax.vmap(env.observe))(H.stack_trees(states))
+    H.assert_close("MultiAgent Kinematics obs", got, np.array(want), atol=1e-6, rtol=0)
+
+
+# =========================================================================== one frame
+FRAME_CONFIGS = {
+    # policy_frequency = simulation_frequency: one env step is one integration frame.
+    "highway-v0": {"policy_frequency": 15, "vehicles_count": 5, "lanes_count": 3},
+    "highway-fast-v0": {"policy_frequency": 5, "vehicles_count": 5, "lanes_count": 3},
+}
+
+
+@pytest.mark.parametrize("env_id", list(FRAME_CONFIGS))
+def test_one_frame_from_random_states(env_id):
+    """One integration frame (meta-action, road.act, kinematics, collisions with impacts
+    and crashes) from random, crowded states, through the stable `env.step_env`."""
+    hw = H.make_hw(env_id, FRAME_CONFIGS[env_id])
+    u = hw.unwrapped
+    road = u.road
+    env, params, _ = from_highway_env(hw)
+    assert env.env_config.n_frames == 1
+    rng = np.random.default_rng(70)
+    before, after, actions, rewards, obs = [], [], [], [], []
+    for _ in range(300):
+        _randomize_road(hw, rng, x_span=(100.0, 122.0), y_jitter=1.5, tie_prob=0.0)
+        for i, v in enumerate(road.vehicles):
+            v.heading = rng.uniform(-0.3, 0.3)
+            v.speed = rng.uniform(-3, 35)
+            if i == 0:
+                v.speed = rng.choice([rng.uniform(15, 35), 22.5, 27.5])
+            v.crashed = rng.random() < 0.1
+            v.impact = rng.uniform(-0.3, 0.3, 2) if rng.random() < 0.1 else None
+            H.set_vehicle(road, v)
+        u.time, u.steps = 0.0, 0
+        a = int(rng.integers(5))
+        before.append(H.hw_state(hw))
+        o, r, _, _, _ = hw.step(a)
+        after.append(H.hw_state(hw))
+        actions.append(a)
+        rewards.append(r)
+        obs.append(o)
+    step = jax.jit(jax.vmap(env.step_env, in_axes=(None, 0, 0, None)))
+    g_obs, g_state, g_rew, _, _, _ = step(jax.random.key(0), H.stack_trees(before),
+                                          np.array(actions), params)  # fmt: skip
+    want = H.stack_trees(after).vehicles
+    got = g_state.vehicles
+    for field, tol in [("position", 1e-9), ("heading", 1e-9), ("speed", 1e-9), ("impact", 1e-9),
+                       ("timer", 1e-12), ("target_speed", 0)]:  # fmt: skip
+        H.assert_close(f"{env_id} frame {field}", getattr(got, field), getattr(want, field),
+                       atol=tol, rtol=0)  # fmt: skip
+    for field in ("lane_index", "target_lane_index", "crashed", "has_impact", "speed_index"):
+        H.assert_equal(f"{env_id} frame {field}", getattr(got, field), getattr(want, field))
+    H.assert_close(f"{env_id} frame obs", g_obs, np.array(obs), atol=1e-6, rtol=0)
+    H.assert_close(f"{env_id} frame reward", g_rew, np.array(rewards), atol=1e-9, rtol=0)
+    w = want
+    new_crash = np.asarray(w.crashed) & ~np.asarray(H.stack_trees(before).vehicles.crashed)
+    assert new_crash.sum() > 20 and np.asarray(w.has_impact).sum() > 20, "too few collisions"
+    assert math.isfinite(float(np.max(np.abs(np.asarray(got.position)))))
