@@ -35,6 +35,11 @@ def polygons_intersecting(
 ) -> tuple[Array, Array, Array]:
     """Separating-axis test of two rectangles, with A swept by its displacement.
 
+    The 8 edge normals (A's 4 edges, then B's) are processed at once; highway-env's
+    sequential "strictly smaller |distance|" update picks the first axis of minimal
+    |distance|, which is an argmin. Its early break only skips updates of a translation
+    that is then unused.
+
     Args:
         a, b: (..., 4, 2) corners [m].
         displacement_a, displacement_b: (..., 2) displacements over the frame [m].
@@ -46,41 +51,35 @@ def polygons_intersecting(
 
     Source: highway_env/utils.py::are_polygons_intersecting
     """
-    shape = a.shape[:-2]
-    intersecting = jnp.ones(shape, bool)
-    will_intersect = jnp.ones(shape, bool)
-    min_distance = jnp.full(shape, jnp.inf, a.dtype)
-    axis_best = jnp.zeros((*shape, 2), a.dtype)
+    edges_from = jnp.concatenate([a, b], axis=-2)  # (..., 8, 2)
+    edges_to = jnp.concatenate([jnp.roll(a, -1, axis=-2), jnp.roll(b, -1, axis=-2)], axis=-2)
+    normal = jnp.stack(
+        [-edges_to[..., 1] + edges_from[..., 1], edges_to[..., 0] - edges_from[..., 0]], -1
+    )
+    normal = normal / jnp.sqrt(
+        normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1]
+    )[..., None]
+    # (..., 8 axes, 4 corners) projections.
+    proj_a = a[..., None, :, 0] * normal[..., :, None, 0] + a[..., None, :, 1] * normal[..., :, None, 1]
+    proj_b = b[..., None, :, 0] * normal[..., :, None, 0] + b[..., None, :, 1] * normal[..., :, None, 1]
+    min_a, max_a = proj_a.min(-1), proj_a.max(-1)
+    min_b, max_b = proj_b.min(-1), proj_b.max(-1)
+    intersecting = ~jnp.any(_interval_distance(min_a, max_a, min_b, max_b) > 0, axis=-1)
+    rel = (displacement_a - displacement_b)[..., None, :]
+    vp = normal[..., 0] * rel[..., 0] + normal[..., 1] * rel[..., 1]
+    min_a = jnp.where(vp < 0, min_a + vp, min_a)
+    max_a = jnp.where(vp < 0, max_a, max_a + vp)
+    distance = jnp.abs(_interval_distance(min_a, max_a, min_b, max_b))
+    will_intersect = ~jnp.any(_interval_distance(min_a, max_a, min_b, max_b) > 0, axis=-1)
+    best = jnp.argmin(distance, axis=-1)
+    min_distance = jnp.take_along_axis(distance, best[..., None], axis=-1)[..., 0]
+    axis = jnp.take_along_axis(normal, best[..., None, None], axis=-2)[..., 0, :]
     center = (((a[..., 0, :] + a[..., 1, :]) + a[..., 2, :]) + a[..., 3, :]) / 4 - (
         ((b[..., 0, :] + b[..., 1, :]) + b[..., 2, :]) + b[..., 3, :]
     ) / 4
-    rel = displacement_a - displacement_b
-    for polygon in (a, b):
-        for k in range(4):
-            p1, p2 = polygon[..., k, :], polygon[..., (k + 1) % 4, :]
-            normal = jnp.stack([-p2[..., 1] + p1[..., 1], p2[..., 0] - p1[..., 0]], -1)
-            normal = normal / jnp.sqrt(
-                normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1]
-            )[..., None]
-            proj_a = a[..., 0] * normal[..., None, 0] + a[..., 1] * normal[..., None, 1]
-            proj_b = b[..., 0] * normal[..., None, 0] + b[..., 1] * normal[..., None, 1]
-            min_a, max_a = proj_a.min(-1), proj_a.max(-1)
-            min_b, max_b = proj_b.min(-1), proj_b.max(-1)
-            separated = _interval_distance(min_a, max_a, min_b, max_b) > 0
-            # Once both flags are False highway-env breaks out of the loop; later axes
-            # can then only change the (unused) translation, so no break is needed.
-            intersecting = intersecting & ~separated
-            vp = normal[..., 0] * rel[..., 0] + normal[..., 1] * rel[..., 1]
-            min_a = jnp.where(vp < 0, min_a + vp, min_a)
-            max_a = jnp.where(vp < 0, max_a, max_a + vp)
-            distance = _interval_distance(min_a, max_a, min_b, max_b)
-            will_intersect = will_intersect & ~(distance > 0)
-            better = jnp.abs(distance) < min_distance
-            min_distance = jnp.where(better, jnp.abs(distance), min_distance)
-            toward_a = (center[..., 0] * normal[..., 0] + center[..., 1] * normal[..., 1]) > 0
-            axis = jnp.where(toward_a[..., None], normal, -normal)
-            axis_best = jnp.where(better[..., None], axis, axis_best)
-    translation = jnp.where(will_intersect[..., None], min_distance[..., None] * axis_best, 0.0)
+    toward_a = (center[..., 0] * axis[..., 0] + center[..., 1] * axis[..., 1]) > 0
+    axis = jnp.where(toward_a[..., None], axis, -axis)
+    translation = jnp.where(will_intersect[..., None], min_distance[..., None] * axis, 0.0)
     return intersecting, will_intersect, translation
 
 

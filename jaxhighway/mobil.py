@@ -21,7 +21,7 @@ from jaxhighway.types import Vehicles
 
 
 def mobil(
-    table: Array,
+    me: Array,
     self_free: Array,
     delta: Array,
     candidate: tuple[Array, Array],
@@ -31,41 +31,36 @@ def mobil(
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
     Every predicted acceleration uses the deciding vehicle's exponent `delta`.
+    Neighbours are given as IDM rows (see `idm.idm_table`) with an existence mask;
+    leading axes (e.g. a stack of candidate sides) broadcast.
 
     Args:
-        table: (num_vehicles, 7) IDM rows (see `idm.idm_table`).
-        self_free: (num_vehicles,) free-road term of each vehicle.
+        me: (..., num_vehicles, 7) rows of the deciding vehicles.
+        self_free: (num_vehicles,) free-road term of each deciding vehicle.
         delta: (num_vehicles,) IDM exponents of the deciding vehicles.
-        candidate: (front, rear) (num_vehicles,) neighbours on the candidate lane.
-        old: (front, rear) (num_vehicles,) neighbours on the current lane.
+        candidate: ((rows, exists) of the front, (rows, exists) of the rear) on the
+            candidate lanes, rows (..., num_vehicles, 7), exists (..., num_vehicles).
+        old: the same on the current lane.
         params: env params.
 
     Returns:
-        (num_vehicles,) bool.
+        (..., num_vehicles) bool.
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil
     """
     m = params.mobil
-    me = table
-    new_pre, new_fol = candidate
-    old_pre, old_fol = old
-    new_pre_rows, new_fol_rows = rows(table, new_pre), rows(table, new_fol)
-    old_pre_rows, old_fol_rows = rows(table, old_pre), rows(table, old_fol)
-    has_new_pre, has_new_fol = new_pre >= 0, new_fol >= 0
-    has_old_pre, has_old_fol = old_pre >= 0, old_fol >= 0
-    yes = jnp.ones_like(has_new_pre)
-    new_fol_free = free_road_term(new_fol_rows[:, RATIO], delta, params)
-    old_fol_free = free_road_term(old_fol_rows[:, RATIO], delta, params)
-    new_following_a = acceleration(
-        new_fol_free, new_fol_rows, new_pre_rows, has_new_fol, has_new_pre, params
-    )
-    new_following_pred_a = acceleration(new_fol_free, new_fol_rows, me, has_new_fol, yes, params)
+    (new_pre, has_new_pre), (new_fol, has_new_fol) = candidate
+    (old_pre, has_old_pre), (old_fol, has_old_fol) = old
+    new_fol_free = free_road_term(new_fol[..., RATIO], delta, params)
+    old_fol_free = free_road_term(old_fol[..., RATIO], delta, params)
+    new_following_a = acceleration(new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre, params)
+    new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True, params)
     safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
-    self_pred_a = acceleration(self_free, me, new_pre_rows, yes, has_new_pre, params)
-    self_a = acceleration(self_free, me, old_pre_rows, yes, has_old_pre, params)
-    old_following_a = acceleration(old_fol_free, old_fol_rows, me, has_old_fol, yes, params)
+    self_pred_a = acceleration(self_free, me, new_pre, True, has_new_pre, params)
+    self_a = acceleration(self_free, me, old_pre, True, has_old_pre, params)
+    old_following_a = acceleration(old_fol_free, old_fol, me, has_old_fol, True, params)
     old_following_pred_a = acceleration(
-        old_fol_free, old_fol_rows, old_pre_rows, has_old_fol, has_old_pre, params
+        old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre, params
     )
     jerk = self_pred_a - self_a + m.politeness * (
         new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
@@ -157,38 +152,57 @@ def idm_act(
     lane = v.lane_index
     mid_change = acting & (lane != v.target_lane_index)
 
-    # 1. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
-    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
+    # 1. One stacked neighbour query on the lanes any vehicle may use this frame: left,
+    # current, right and the old target (the new target is always one of them).
+    lanes = jnp.stack(
+        [jnp.clip(lane - 1, 0, lanes_count - 1), lane,
+         jnp.clip(lane + 1, 0, lanes_count - 1), v.target_lane_index]
+    )  # fmt: skip
+    front, rear = neighbour_vehicles(index, lanes)  # (4, num_vehicles)
     table = idm_table(v, params)
+    front_rows, rear_rows = rows(table, front), rows(table, rear)  # (4, num_vehicles, 7)
+    has_front, has_rear = front >= 0, rear >= 0
     self_free = free_road_term(table[:, RATIO], v.delta, params)
-    old = neighbour_vehicles(index, lane)
-    new_target = v.target_lane_index
-    for side in (-1, 1):
-        candidate = lane + side
-        exists = (candidate >= 0) & (candidate < lanes_count)
-        s, r = local_coordinates(v.position, candidate)
-        neighbours = neighbour_vehicles(index, jnp.clip(candidate, 0, lanes_count - 1))
-        change = (
-            fire
-            & exists
-            & is_reachable_from(s, r)
-            & ~(jnp.abs(v.speed) < 1)
-            & mobil(table, self_free, v.delta, neighbours, old, params)
-        )
-        new_target = jnp.where(change, candidate, new_target)
+
+    # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
+    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
+    sides = jnp.array([0, 2])
+    candidate = lane[None, :] + jnp.array([-1, 1])[:, None]  # (2, num_vehicles)
+    s, r = local_coordinates(v.position[None], candidate)
+    recommended = mobil(
+        table[None],
+        self_free,
+        v.delta,
+        ((front_rows[sides], has_front[sides]), (rear_rows[sides], has_rear[sides])),
+        ((front_rows[1], has_front[1]), (rear_rows[1], has_rear[1])),
+        params,
+    )
+    change = (
+        fire
+        & (candidate >= 0)
+        & (candidate < lanes_count)
+        & is_reachable_from(s, r)
+        & ~(jnp.abs(v.speed) < 1)
+        & recommended
+    )  # (2, num_vehicles)
+    new_target = jnp.where(
+        change[1], candidate[1], jnp.where(change[0], candidate[0], v.target_lane_index)
+    )
     timer = jnp.where(fire, 0.0, v.timer)
 
-    # 2. Mid-change abort rule, resolved in list order.
+    # 3. Mid-change abort rule, resolved in list order.
     abort = abort_lane_changes(v, mid_change, new_target, params)
     new_target = jnp.where(abort, lane, new_target)
 
-    # 3. IDM on the current lane, and on the target lane while changing.
-    yes = jnp.ones_like(acting)
-    old_front = old[0]
-    acc = acceleration(self_free, table, rows(table, old_front), yes, old_front >= 0, params)
-    target_front, _ = neighbour_vehicles(index, new_target)
+    # 4. IDM on the current lane, and on the target lane while changing.
+    which = jnp.where(
+        new_target == v.target_lane_index, 3,
+        jnp.where(new_target == lane, 1, jnp.where(new_target < lane, 0, 2)),
+    )  # fmt: skip
+    pick = jnp.arange(v.speed.shape[0])
+    acc = acceleration(self_free, table, front_rows[1], True, has_front[1], params)
     acc_target = acceleration(
-        self_free, table, rows(table, target_front), yes, target_front >= 0, params
+        self_free, table, front_rows[which, pick], True, has_front[which, pick], params
     )
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)

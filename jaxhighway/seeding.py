@@ -220,4 +220,7 @@ def reset_from_highway_seed(
         time=jnp.zeros((), f),
         steps=jnp.zeros((), jnp.int32),
     )
+    # Eager on purpose: under jit, XLA CPU contracts lmap's `y0 + (v - x0) * k` into an FMA,
+    # so an exact 0.0 (e.g. vy at heading 0) comes out as ~5.6e-17 and the observation
+    # is no longer bit-equal to highway-env's.
     return env.observe(state), state
