@@ -13,9 +13,17 @@ def float_dtype() -> jnp.dtype:
 def lmap(v: Array, x: tuple, y: tuple) -> Array:
     """Linear map of `v` from range `x` to range `y`, in highway-env's operation order.
 
+    XLA would rewrite `(v - x0) * (y1 - y0) / (x1 - x0)` as a multiply by an inexact
+    reciprocal fused into the final add (so an exact 0 reads 1.5e-8 in float32); the
+    optimisation barrier and the full-shape denominator keep IEEE division.
+
     Source: highway_env/utils.py::lmap
     """
-    return y[0] + (v - x[0]) * (y[1] - y[0]) / (x[1] - x[0])
+    v = jnp.asarray(v)
+    num, den = jax.lax.optimization_barrier(
+        ((v - x[0]) * (y[1] - y[0]), jnp.full_like(v, x[1] - x[0]))
+    )
+    return y[0] + num / den
 
 
 def not_zero(x: Array, eps: float = 1e-2) -> Array:
