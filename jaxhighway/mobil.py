@@ -122,7 +122,8 @@ def abort_lane_changes(
         return new, jnp.any(new != abort)
 
     abort0 = jnp.any(static_hit & ~can_flip, axis=1)
-    abort, _ = jax.lax.while_loop(lambda c: c[1], body, (abort0, jnp.array(True)))
+    # Without flippable hits abort0 is already the fixed point (the common case).
+    abort, _ = jax.lax.while_loop(lambda c: c[1], body, (abort0, jnp.any(can_flip)))
     return abort
 
 
