@@ -15,13 +15,15 @@ def lmap(v: Array, x: tuple, y: tuple) -> Array:
 
     XLA would rewrite `(v - x0) * (y1 - y0) / (x1 - x0)` as a multiply by an inexact
     reciprocal fused into the final add (so an exact 0 reads 1.5e-8 in float32); the
-    optimisation barrier and the full-shape denominator keep IEEE division.
+    optimisation barrier and the elementwise denominator keep IEEE division.
 
     Source: highway_env/utils.py::lmap
     """
     v = jnp.asarray(v)
+    # `v * 0` makes the denominator batched like `v` under vmap (a broadcast scalar
+    # would be re-exposed to the rewrite); XLA does not fold float multiplies by 0.
     num, den = jax.lax.optimization_barrier(
-        ((v - x[0]) * (y[1] - y[0]), jnp.full_like(v, x[1] - x[0]))
+        ((v - x[0]) * (y[1] - y[0]), v * 0 + (x[1] - x[0]))
     )
     return y[0] + num / den
 
