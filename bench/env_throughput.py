@@ -81,24 +81,29 @@ DEFAULT_NUM_ENVS = (1, 64, 1024, 4096)
 RATIO_NUM_ENVS = 1024
 TARGETS = {"highway_env": 1000.0, "envpool": 2.0}  # highway-v0 at 1024 envs
 
-# Default scan length T. A timed run is num_envs * T env-steps. These budgets
-# aim for roughly 2-4 s per timed run on a quiet 2-core CPU, from rates measured
-# there. Use --steps to override them.
-#   name: (env-steps per run at num_envs >= 64, T at num_envs == 1)
-_STEP_BUDGET = {
-    "highway-v0": (6144, 1000),
-    "highway-fast-v0": (32768, 2000),
-    "multi-agent": (16384, 1500),
+# Default scan length T per setup and num_envs. A timed run is num_envs * T
+# env-steps. The values aim at about 2-4 s per timed run on the 2-core dev CPU
+# when it is quiet. They come from probe rates measured there under heavy load
+# (env-steps/s at num_envs = 1 / 64 / 1024 / 4096): highway-v0 ~390 / 1.4k /
+# 2.0k / 0.7k, highway-fast-v0 ~2.8k / 8.6k / 12k / 3.8k and multi-agent
+# ~2.1k / 4.6k / 5.6k / 2.2k. A num_envs that is not in the table gets
+# T = round(DEFAULT_STEPS[case][1024] * 1024 / num_envs), clipped to
+# [2, DEFAULT_STEPS[case][1]].
+# Override all of them with --steps.
+DEFAULT_STEPS: dict[str, dict[int, int]] = {
+    "highway-v0": {1: 1000, 64: 96, 1024: 6, 4096: 2},
+    "highway-fast-v0": {1: 5000, 64: 512, 1024: 32, 4096: 6},
+    "multi-agent": {1: 4000, 64: 256, 1024: 16, 4096: 3},
 }
 _MIN_STEPS = 2
 
 
 def default_steps(case: str, num_envs: int) -> int:
-    """Scan length T for ``case`` at ``num_envs``, aiming at a few seconds a run."""
-    batched_budget, single_steps = _STEP_BUDGET[case]
-    if num_envs == 1:
-        return single_steps
-    return max(_MIN_STEPS, round(batched_budget / num_envs))
+    """Default scan length T for ``case`` at ``num_envs`` (see ``DEFAULT_STEPS``)."""
+    table = DEFAULT_STEPS[case]
+    if num_envs in table:
+        return table[num_envs]
+    return max(_MIN_STEPS, min(table[1], round(table[1024] * 1024 / num_envs)))
 
 
 # ---------------------------------------------------------------------- hardware
@@ -158,30 +163,37 @@ def hardware_line(hw: dict[str, Any]) -> str:
 # ------------------------------------------------------------------- jaxhighway
 
 
-def build_rollout(env, num_envs: int, num_steps: int):
-    """Returns ``(init, rollout)``, both jittable.
+def reset_batch(env, params, num_envs: int, seed: int):
+    """``(obs, state)`` of ``num_envs`` freshly reset envs (jitted, vmapped reset)."""
+    reset = jax.vmap(env.reset_env, in_axes=(0, None))
+    keys = jax.random.split(jax.random.key(seed), num_envs)
+    return jax.block_until_ready(jax.jit(reset)(keys, params))
 
-    ``init(key, params)`` resets ``num_envs`` envs. ``rollout(carry, params)``
-    is one ``lax.scan`` of ``num_steps`` steps of the vmapped envs with random
-    actions and auto-reset. The last observation is carried (so the
-    observation is computed every step, as the peers do) together with the
-    summed reward and the number of finished episodes.
+
+def initial_carry(obs, state, num_envs: int, seed: int):
+    """Scan carry for the first ``num_envs`` of a batch made by ``reset_batch``.
+
+    The leaves are copied so that donating the carry leaves the batch intact.
+    """
+    obs, state = jax.tree.map(lambda x: jnp.array(x[:num_envs], copy=True), (obs, state))
+    stats = {"reward_sum": jnp.zeros((), jnp.float32), "episodes": jnp.zeros((), jnp.int32)}
+    return jax.random.key(seed + 1), state, obs, stats
+
+
+def build_rollout(env, num_envs: int, num_steps: int):
+    """``rollout(carry, params)``: one ``lax.scan`` of ``num_steps`` steps.
+
+    Each step draws random actions and steps the ``num_envs`` vmapped envs
+    with ``step_auto_reset``. The carry is ``(key, state, obs, stats)``. It
+    holds the last observation, so the observation is computed every step as
+    the peers do. ``stats`` holds the summed reward and the number of finished
+    episodes. ``params`` is an argument, not a compile-time constant, as in
+    training code.
     """
     action_shape = (num_envs, *env.action_shape)
-    reset = jax.vmap(env.reset_env, in_axes=(0, None))
     step = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
 
-    def init(key, params):
-        key, key_reset = jax.random.split(key)
-        obs, state = reset(jax.random.split(key_reset, num_envs), params)
-        stats = {
-            "reward_sum": jnp.zeros((), jnp.float32),
-            "episodes": jnp.zeros((), jnp.int32),
-        }
-        return key, state, obs, stats
-
     def rollout(carry, params):
-        # params stay an argument (not a compile-time constant), as in training code.
         def body(carry, _):
             key, state, _, stats = carry
             key, key_action, key_step = jax.random.split(key, 3)
@@ -198,56 +210,47 @@ def build_rollout(env, num_envs: int, num_steps: int):
         carry, _ = jax.lax.scan(body, carry, None, length=num_steps)
         return carry
 
-    return init, rollout
+    return rollout
 
 
 def bench_jaxhighway(
-    case: str,
-    num_envs: int,
-    num_steps: int,
-    repeats: int,
-    warmup: int,
-    seed: int,
-    log,
+    env, params, batch, case: str, num_envs: int, num_steps: int, args, log
 ) -> dict[str, Any]:
-    """Compiles and times one (setup, num_envs, T) combination."""
-    spec = ENV_CASES[case]
-    env, params = jaxhighway.make(spec["env_id"], config=spec["config"])
-    init, rollout = build_rollout(env, num_envs, num_steps)
+    """Compiles and times one (setup, num_envs, T) combination.
 
-    t0 = time.perf_counter()
-    carry = jax.block_until_ready(jax.jit(init)(jax.random.key(seed), params))
-    init_s = time.perf_counter() - t0
+    ``batch`` is ``reset_batch``'s output for at least ``num_envs`` envs.
+    """
+    carry = initial_carry(*batch, num_envs, args.seed)
+    rollout = build_rollout(env, num_envs, num_steps)
 
     t0 = time.perf_counter()
     compiled = jax.jit(rollout, donate_argnums=0).lower(carry, params).compile()
     compile_s = time.perf_counter() - t0
 
     first_run_s = []
-    for _ in range(warmup):
+    for _ in range(args.warmup):
         t0 = time.perf_counter()
         carry = jax.block_until_ready(compiled(carry, params))
         first_run_s.append(time.perf_counter() - t0)
 
     episodes_before = int(carry[3]["episodes"])
+    env_steps = num_envs * num_steps
     walls = []
-    for r in range(repeats):
+    for r in range(args.repeats):
         t0 = time.perf_counter()
         carry = jax.block_until_ready(compiled(carry, params))
         walls.append(time.perf_counter() - t0)
-        log(f"      run {r + 1}/{repeats}: {walls[-1]:.3f} s "
-            f"({num_envs * num_steps / walls[-1]:,.0f} env-steps/s)")
+        log(f"      run {r + 1}/{args.repeats}: {walls[-1]:.3f} s "
+            f"({env_steps / walls[-1]:,.0f} env-steps/s)")
     episodes = int(carry[3]["episodes"]) - episodes_before
-    env_steps = num_envs * num_steps
     rates = [env_steps / w for w in walls]
     return {
         "env": case,
-        "env_id": spec["env_id"],
+        "env_id": ENV_CASES[case]["env_id"],
         "num_envs": num_envs,
         "steps": num_steps,
         "env_steps_per_run": env_steps,
         "num_agents": env.num_agents,
-        "init_s": init_s,
         "compile_s": compile_s,
         "first_run_s": first_run_s,
         "walls_s": walls,
@@ -256,7 +259,7 @@ def bench_jaxhighway(
         "env_steps_per_s_min": min(rates),
         "env_steps_per_s_max": max(rates),
         "episodes_finished_in_timed_runs": episodes,
-        "repeats": repeats,
+        "repeats": args.repeats,
     }
 
 
@@ -421,7 +424,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         help="numbers of parallel envs")
     parser.add_argument("--steps", type=int, default=None,
                         help="scan length T for every run (default: per env and num_envs, "
-                             "aiming at a few seconds a run; see _STEP_BUDGET)")
+                             "aiming at a few seconds a run; see DEFAULT_STEPS)")
     parser.add_argument("--repeats", type=int, default=3,
                         help="timed runs per measurement (median reported); also used "
                              "for the peers")
@@ -464,17 +467,30 @@ def main(argv=None) -> dict[str, Any]:
 
     combos = [(c, n) for c in args.envs for n in args.num_envs]
     results = []
-    log(f"jaxhighway: {len(combos)} measurements, {args.repeats} timed runs each")
-    for i, (case, num_envs) in enumerate(combos, 1):
-        steps = args.steps or default_steps(case, num_envs)
-        log(f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
-            f"({num_envs * steps:,} env-steps/run)")
-        r = bench_jaxhighway(case, num_envs, steps, args.repeats, args.warmup, args.seed, log)
-        first = ", ".join(f"{s:.2f}" for s in r["first_run_s"]) or "-"
-        log(f"    compile {r['compile_s']:.1f} s, init {r['init_s']:.1f} s, first run "
-            f"{first} s -> median {r['env_steps_per_s']:,.1f} env-steps/s "
-            f"({r['episodes_finished_in_timed_runs']} episodes finished)")
-        results.append(r)
+    reset_s = {}
+    log(f"jaxhighway: {len(combos)} measurements, {args.warmup} untimed + "
+        f"{args.repeats} timed runs each")
+    i = 0
+    for case in args.envs:
+        spec = ENV_CASES[case]
+        env, params = jaxhighway.make(spec["env_id"], config=spec["config"])
+        t0 = time.perf_counter()
+        batch = reset_batch(env, params, max(args.num_envs), args.seed)
+        reset_s[case] = time.perf_counter() - t0
+        log(f"{CASE_LABELS[case]}: reset {max(args.num_envs)} envs (compile included) "
+            f"in {reset_s[case]:.1f} s")
+        for num_envs in args.num_envs:
+            i += 1
+            steps = args.steps or default_steps(case, num_envs)
+            log(f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
+                f"({num_envs * steps:,} env-steps/run)")
+            r = bench_jaxhighway(env, params, batch, case, num_envs, steps, args, log)
+            first = ", ".join(f"{s:.2f}" for s in r["first_run_s"]) or "-"
+            log(f"    compile {r['compile_s']:.1f} s, first run {first} s -> median "
+                f"{r['env_steps_per_s']:,.1f} env-steps/s "
+                f"({r['episodes_finished_in_timed_runs']} episodes finished)")
+            results.append(r)
+        del batch
 
     peers = []
     if not args.skip_peers:
@@ -487,6 +503,7 @@ def main(argv=None) -> dict[str, Any]:
         "hardware": hw,
         "args": vars(args),
         "jaxhighway": results,
+        "reset_compile_and_run_s": reset_s,
         "peers": peers,
         "ratios": ratios,
         "total_wall_s": time.perf_counter() - t_start,

@@ -132,7 +132,10 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
     is_controlled = spawn_layout(c)
     # IDMVehicle.__init__: timer = (np.sum(position) * np.pi) % LANE_CHANGE_DELAY.
     timer = np.array(
-        [0.0 if ctl else (np.sum(p) * np.pi) % 1.0 for p, ctl in zip(position, is_controlled)],
+        [
+            0.0 if ctl else (np.sum(p) * np.pi) % 1.0
+            for p, ctl in zip(position, is_controlled, strict=True)
+        ],
         np.float64,
     )
     # MDPVehicle.__init__: speed_index = speed_to_index(25), target = index_to_speed.
@@ -220,7 +223,8 @@ def reset_from_highway_seed(
         time=jnp.zeros((), f),
         steps=jnp.zeros((), jnp.int32),
     )
-    # Eager on purpose: under jit, XLA CPU contracts lmap's `y0 + (v - x0) * k` into an FMA,
-    # so an exact 0.0 (e.g. vy at heading 0) comes out as ~5.6e-17 and the observation
-    # is no longer bit-equal to highway-env's.
+    # Eager on purpose: under jit, XLA folds lmap's `(v - x0) * (y1 - y0) / (x1 - x0)` into
+    # one multiply by an inexact constant fused with the add (e.g. 80 * 0.0125 - 1), so an
+    # exact 0.0 such as vy at heading 0 comes out as 5.6e-17 (float64) and the observation
+    # is no longer bit-equal to highway-env's. Eager ops round like NumPy.
     return env.observe(state), state

@@ -28,8 +28,3 @@ def precision(request):
     """Run the test once in float32 and once with jax_enable_x64 on; yields the name."""
     with helpers.precision(request.param):
         yield request.param
-
-
-@pytest.fixture(scope="session")
-def rng_seed() -> int:
-    return 20240601

@@ -14,6 +14,7 @@ test makes its env, params and arrays inside the context.
 from __future__ import annotations
 
 import contextlib
+import types
 from collections.abc import Callable, Iterator
 
 import jax
@@ -21,6 +22,14 @@ import jax.numpy as jnp
 import numpy as np
 
 LANE = ("0", "1")  # highway-env's single road segment
+
+# The multi-agent configuration of the issue (highway-env needs tuple actions for it).
+MULTI_AGENT = {
+    "controlled_vehicles": 3,
+    "vehicles_count": 10,
+    "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+    "observation": {"type": "MultiAgentObservation", "observation_config": {"type": "Kinematics"}},
+}
 
 
 # --------------------------------------------------------------------------- precision
@@ -108,7 +117,7 @@ def slot_of(road, vehicle) -> int:
 
 def stack_trees(trees: list):
     """Stack a list of identically structured pytrees along a new leading axis."""
-    return jax.tree.map(lambda *xs: jnp.stack([jnp.asarray(x) for x in xs]), *trees)
+    return jax.tree.map(lambda *xs: jnp.asarray(np.stack([np.asarray(x) for x in xs])), *trees)
 
 
 # --------------------------------------------------------------------------- comparisons
@@ -249,18 +258,33 @@ def jh_polygons_intersecting(a, b, displacement_a, displacement_b):
 
 
 def jh_mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params):
-    """MOBIL decision of every vehicle for its candidate lane given its neighbours."""
+    """MOBIL decision of every vehicle for its candidate lane given its neighbours'
+    slots (-1: none). Supports the kernel's successive signatures."""
+    import inspect
+
+    from jaxhighway import idm
     from jaxhighway import mobil as mb
 
-    if hasattr(mb.mobil, "__code__") and mb.mobil.__code__.co_varnames[0] == "vehicles":
+    first = list(inspect.signature(mb.mobil).parameters)[0]
+    if first == "vehicles":
         return mb.mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params)
-    from jaxhighway import idm
-
     table = idm.idm_table(vehicles, params)
     self_free = idm.free_road_term(table[:, idm.RATIO], vehicles.delta, params)
-    return mb.mobil(
-        table, self_free, vehicles.delta, (cand_front, cand_rear), (old_front, old_rear), params
-    )
+    if first == "table":
+        return mb.mobil(
+            table, self_free, vehicles.delta, (cand_front, cand_rear), (old_front, old_rear),
+            params,
+        )  # fmt: skip
+    if first == "me":
+
+        def rows(slots):
+            return idm.rows(table, slots), slots >= 0
+
+        return mb.mobil(
+            table, self_free, vehicles.delta, (rows(cand_front), rows(cand_rear)),
+            (rows(old_front), rows(old_rear)), params,
+        )  # fmt: skip
+    raise NotImplementedError(f"tests/helpers.py: unknown mobil signature {first!r}...")
 
 
 def jh_pair_acceleration(vehicles, decider, ego, front, params):
@@ -313,3 +337,65 @@ def hw_state(hw):
         time=jnp.asarray(u.time, float_dtype()),
         steps=jnp.asarray(u.steps, jnp.int32),
     )
+
+
+# --------------------------------------------------------------------------- shared jits
+# Compiling a step takes seconds on CPU: tests share jitted functions per (env id,
+# config, precision). Every shared function counts its traces (test_env checks that each
+# was traced once).
+BUNDLES: dict = {}
+
+
+class _Counted:
+    """A Python function that counts how often jit/vmap trace it."""
+
+    def __init__(self, fn):
+        self.fn, self.traces = fn, 0
+
+    def __call__(self, *args):
+        self.traces += 1
+        return self.fn(*args)
+
+
+def bundle(env_id: str = "highway-fast-v0", config: dict | None = None):
+    """env, params and shared jitted functions for the current precision.
+
+    The default bundle (highway-fast-v0, float32) wraps its functions in
+    `chex.assert_max_traces(n=1)`, so any retrace in any test that uses it fails there.
+    """
+    key = (env_id, repr(config), jax.config.jax_enable_x64)
+    if key not in BUNDLES:
+        import chex
+
+        import jaxhighway
+
+        env, params = jaxhighway.make(env_id, config)
+        if key == ("highway-fast-v0", "None", False):
+            wrap = chex.assert_max_traces(n=1)
+        else:
+            wrap = _Counted
+
+        # Distinct names: chex identifies a function by its definition site and name.
+        def step_single(key, state, action, params):
+            return env.step_auto_reset(key, state, action, params)
+
+        def step_batched(key, state, action, params):
+            return env.step_auto_reset(key, state, action, params)
+
+        def reset_single(key, params):
+            return env.reset_env(key, params)
+
+        def reset_batched(key, params):
+            return env.reset_env(key, params)
+
+        step, step_b = wrap(step_single), wrap(step_batched)
+        reset, reset_b = wrap(reset_single), wrap(reset_batched)
+        BUNDLES[key] = types.SimpleNamespace(
+            env=env, params=params, counted=[f for f in (step, step_b, reset, reset_b)
+                                             if isinstance(f, _Counted)],
+            step=jax.jit(step),
+            step_b=jax.jit(jax.vmap(step_b, in_axes=(0, 0, 0, None))),
+            reset_b=jax.jit(jax.vmap(reset_b, in_axes=(0, None))),
+            reset=jax.jit(reset),
+        )  # fmt: skip
+    return BUNDLES[key]

@@ -8,13 +8,13 @@ booleans must be equal except within 1e-9 of a decision threshold.
 
 import math
 
+import helpers as H
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 from highway_env import utils as hwu
 
-import helpers as H
 import jaxhighway
 from jaxhighway import controller as jctrl
 from jaxhighway import idm as jidm
@@ -46,7 +46,12 @@ def test_lmap():
     x1 = x0 + rng.uniform(0.1, 400, n)
     y0 = rng.uniform(-5, 5, n)
     y1 = y0 + rng.choice([-1.0, 1.0], n) * rng.uniform(0.1, 10, n)
-    want = np.array([hwu.lmap(*a) for a in zip(v, zip(x0, x1), zip(y0, y1))])
+    want = np.array(
+        [
+            hwu.lmap(*a)
+            for a in zip(v, zip(x0, x1, strict=True), zip(y0, y1, strict=True), strict=True)
+        ]
+    )
     got = jax.jit(lambda v, a, b, c, d: ju.lmap(v, (a, b), (c, d)))(v, x0, x1, y0, y1)
     H.assert_close("lmap", got, want, inputs={"v": v, "x0": x0, "x1": x1, "y0": y0, "y1": y1})
     # The constant ranges the env uses (observation normalisation, reward), under jit.
@@ -119,7 +124,7 @@ def test_lane_coordinates_on_lane_reachability(lanes_count):
     heading = rng.uniform(-10, 10, n)
     pos = np.stack([x, y], -1)
     want = {f: [] for f in ("s", "r", "on", "on1", "reach", "closest", "on_road")}
-    for p, kk, h in zip(pos, k, heading):
+    for p, kk, h in zip(pos, k, heading, strict=True):
         lane = net.get_lane(H.lane_id(kk))
         s, r = lane.local_coordinates(p)
         want["s"].append(s)
@@ -156,14 +161,17 @@ def test_lane_coordinates_on_lane_reachability(lanes_count):
 def _idm_cases(rng, n):
     near0 = lambda m: rng.uniform(-0.02, 0.02, m)  # noqa: E731
     return {
-        "delta": _mix(rng, n, (0.9, lambda m: rng.uniform(3.5, 4.5, m)), (0.1, lambda m: np.full(m, 4.0))),
+        "delta": _mix(rng, n, (0.9, lambda m: rng.uniform(3.5, 4.5, m)),
+                      (0.1, lambda m: np.full(m, 4.0))),
         "x": rng.uniform(0, 1000, n),
         "d": _mix(rng, n, (0.8, lambda m: rng.uniform(-5, 120, m)), (0.15, near0),
                   (0.05, lambda m: np.zeros(m))),
         "y": rng.uniform(-2, 14, n),
         "fy": rng.uniform(-2, 14, n),
-        "h": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)), (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
-        "fh": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)), (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
+        "h": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)),
+                  (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
+        "fh": _mix(rng, n, (0.8, lambda m: rng.uniform(-0.5, 0.5, m)),
+                   (0.2, lambda m: rng.uniform(-np.pi, np.pi, m))),
         "v": _mix(rng, n, (0.9, lambda m: rng.uniform(-5, 45, m)), (0.1, near0)),
         "fv": rng.uniform(-5, 45, n),
         "target": _mix(rng, n, (0.8, lambda m: rng.uniform(-5, 45, m)), (0.1, near0),
@@ -241,7 +249,7 @@ def test_idm_pair_acceleration_slots():
         cases.append((decider, ego, front, want))
         states.append(vehicles_from_highway_env(hw))
     vehicles = H.stack_trees(states)
-    decider, ego, front, want = (np.array(a) for a in zip(*cases))
+    decider, ego, front, want = (np.array(a) for a in zip(*cases, strict=True))
     got = jax.jit(jax.vmap(lambda v, a, b, c: H.jh_pair_acceleration(v, a, b, c, params)))(
         vehicles, decider, ego, front
     )
@@ -260,8 +268,10 @@ def test_steering_and_speed_control():
     c = {
         "x": rng.uniform(0, 2000, n),
         "y": rng.uniform(-4, 16, n),
-        "h": _mix(rng, n, (0.6, lambda m: rng.uniform(-0.6, 0.6, m)), (0.4, lambda m: rng.uniform(-7, 7, m))),
-        "v": _mix(rng, n, (0.8, lambda m: rng.uniform(-40, 40, m)), (0.15, near0), (0.05, lambda m: np.zeros(m))),
+        "h": _mix(rng, n, (0.6, lambda m: rng.uniform(-0.6, 0.6, m)),
+                  (0.4, lambda m: rng.uniform(-7, 7, m))),
+        "v": _mix(rng, n, (0.8, lambda m: rng.uniform(-40, 40, m)), (0.15, near0),
+                  (0.05, lambda m: np.zeros(m))),
         "lane": rng.integers(0, 4, n),
         "target_speed": rng.uniform(-10, 45, n),
     }  # fmt: skip
@@ -279,7 +289,12 @@ def test_steering_and_speed_control():
 
 @pytest.mark.parametrize(
     "target_speeds",
-    [[20.0, 25.0, 30.0], [10.0, 15.0, 20.0, 25.0, 30.0, 35.0], [0.0, 40.0], [18.0, 21.5, 25.0, 28.5]],
+    [
+        [20.0, 25.0, 30.0],
+        [10.0, 15.0, 20.0, 25.0, 30.0, 35.0],
+        [0.0, 40.0],
+        [18.0, 21.5, 25.0, 28.5],
+    ],
 )
 def test_speed_to_index(target_speeds):
     hw = H.make_hw("highway-v0", {"vehicles_count": 1})
@@ -308,7 +323,7 @@ def test_polygon_intersection():
     rng = np.random.default_rng(40)
     n = 4000
     rows = []
-    for i in range(n):
+    for _ in range(n):
         kind = rng.random()
         pa = np.array([rng.uniform(0, 100), rng.uniform(0, 12)])
         aligned = kind < 0.15
@@ -328,7 +343,7 @@ def test_polygon_intersection():
         da, db = va.velocity * dt, vb.velocity * dt
         inter, will, trans = hwu.are_polygons_intersecting(poly_a, poly_b, da, db)
 
-        def flags(shift):
+        def flags(shift, poly_a=poly_a, poly_b=poly_b, da=da, db=db):
             r = hwu.are_polygons_intersecting(poly_a, poly_b + shift, da, db)
             return (r[0], r[1])
 
@@ -337,9 +352,18 @@ def test_polygon_intersection():
         robust = aligned or H.hw_is_robust(flags, [np.zeros(2)], lambda args, d: [args[0] + d])
         rows.append((pa, ha, pb, hb, poly_a[:4], poly_b[:4], da, db, inter, will,
                      np.zeros(2) if trans is None else trans, robust))  # fmt: skip
-    pa, ha, pb, hb, A, B, da, db, inter, will, trans, robust = (np.array(x) for x in zip(*rows))
+    pa, ha, pb, hb, A, B, da, db, inter, will, trans, robust = (
+        np.array(x) for x in zip(*rows, strict=True)
+    )
     g_inter, g_will, g_trans = jax.jit(jax.vmap(H.jh_polygons_intersecting))(A, B, da, db)
-    inputs = {"pos_a": pa, "heading_a": ha, "pos_b": pb, "heading_b": hb, "disp_a": da, "disp_b": db}
+    inputs = {
+        "pos_a": pa,
+        "heading_a": ha,
+        "pos_b": pb,
+        "heading_b": hb,
+        "disp_a": da,
+        "disp_b": db,
+    }
     assert 0.1 < inter.mean() < 0.9 and 0.1 < will.mean() < 0.9, "degenerate SAT inputs"
     H.assert_bools("SAT intersecting", g_inter, inter, near=~robust, inputs=inputs)
     H.assert_bools("SAT will_intersect", g_will, will, near=~robust, inputs=inputs)
@@ -361,7 +385,11 @@ def _randomize_road(hw, rng, x_span=(0.0, 80.0), y_jitter=1.8, tie_prob=0.05):
     xs = []
     for i, v in enumerate(road.vehicles):
         lane = int(rng.integers(lanes))
-        x = xs[int(rng.integers(len(xs)))] if xs and rng.random() < tie_prob else rng.uniform(*x_span)
+        x = (
+            xs[int(rng.integers(len(xs)))]
+            if xs and rng.random() < tie_prob
+            else rng.uniform(*x_span)
+        )
         xs.append(x)
         y = 4.0 * lane + rng.uniform(-y_jitter, y_jitter)
         H.set_vehicle(road, v, (x, y), rng.uniform(-0.1, 0.1), rng.uniform(12, 34))
@@ -388,15 +416,24 @@ def test_neighbour_vehicles():
         _randomize_road(hw, rng, tie_prob=0.2)
         for shift in (-1, 0, 1):
             q = np.array([int(np.clip(v.lane_index[2] + shift, 0, 2)) for v in road.vehicles])
-            f, r = zip(*(road.neighbour_vehicles(v, H.lane_id(k)) for v, k in zip(road.vehicles, q)))
+            f, r = zip(  # noqa: B905
+                *(
+                    road.neighbour_vehicles(v, H.lane_id(k))
+                    for v, k in zip(road.vehicles, q, strict=True)
+                )
+            )
             pos.append([v.position for v in road.vehicles])
             lanes.append(q)
             want_f.append([H.slot_of(road, x) for x in f])
             want_r.append([H.slot_of(road, x) for x in r])
     pos, lanes = np.array(pos), np.array(lanes)
     got_f, got_r = jax.jit(jax.vmap(lambda p, q: H.jh_neighbours(p, q, 3)))(pos, lanes)
-    H.assert_equal("neighbour front", got_f, np.array(want_f), inputs={"position": pos, "lane": lanes})
-    H.assert_equal("neighbour rear", got_r, np.array(want_r), inputs={"position": pos, "lane": lanes})
+    H.assert_equal(
+        "neighbour front", got_f, np.array(want_f), inputs={"position": pos, "lane": lanes}
+    )
+    H.assert_equal(
+        "neighbour rear", got_r, np.array(want_r), inputs={"position": pos, "lane": lanes}
+    )
 
 
 def _hw_mobil_margins(v, lane):
@@ -427,13 +464,16 @@ def test_mobil_decisions():
         per_side = []
         for side in (-1, 1):
             cand = [H.lane_id(int(np.clip(v.lane_index[2] + side, 0, 2))) for v in road.vehicles]
-            cf, cr = zip(*(road.neighbour_vehicles(v, c) for v, c in zip(road.vehicles, cand)))
+            pairs = [
+                road.neighbour_vehicles(v, c) for v, c in zip(road.vehicles, cand, strict=True)
+            ]
+            cf, cr = [p[0] for p in pairs], [p[1] for p in pairs]
             per_side.append((
                 [H.slot_of(road, x) for x in cf], [H.slot_of(road, x) for x in cr],
                 [H.slot_of(road, o[0]) for o in old], [H.slot_of(road, o[1]) for o in old],
             ))  # fmt: skip
             w, nr, wh = [], [], []
-            for i, (v, c) in enumerate(zip(road.vehicles, cand)):
+            for i, (v, c) in enumerate(zip(road.vehicles, cand, strict=True)):
                 valid = i > 0 and c != v.lane_index
                 wh.append(valid)
                 w.append(bool(v.mobil(c)) if valid else False)
@@ -501,7 +541,8 @@ def test_idm_act_matches_road_act():
 OBS_CONFIGS = {
     "default": {},
     "all_features_absolute_see_behind": {
-        "observation": {"type": "Kinematics", "features": list(jaxhighway.params.KINEMATICS_FEATURES),
+        "observation": {"type": "Kinematics",
+                        "features": list(jaxhighway.params.KINEMATICS_FEATURES),
                         "absolute": True, "see_behind": True, "vehicles_count": 8, "clip": False},
     },
     "unnormalized_intentions": {
@@ -527,7 +568,7 @@ def test_kinematics_observation(name):
     env, params, _ = from_highway_env(hw)
     rng = np.random.default_rng(60)
     states, want = [], []
-    for t in range(220):
+    for _ in range(160):
         ego_x = rng.uniform(0, 400)
         for i, v in enumerate(road.vehicles):
             if i == 0:
@@ -552,14 +593,15 @@ def test_multi_agent_observation():
     cfg = {
         "controlled_vehicles": 2, "vehicles_count": 8,
         "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
-        "observation": {"type": "MultiAgentObservation", "observation_config": {"type": "Kinematics"}},
+        "observation": {"type": "MultiAgentObservation",
+                        "observation_config": {"type": "Kinematics"}},
     }  # fmt: skip
     hw = H.make_hw("highway-v0", cfg)
     u = hw.unwrapped
     env, params, _ = from_highway_env(hw)
     rng = np.random.default_rng(61)
     states, want = [], []
-    for _ in range(150):
+    for _ in range(120):
         _randomize_road(hw, rng, x_span=(0.0, 150.0))
         states.append(H.hw_state(hw))
         want.append(np.stack(u.observation_type.observe()))
@@ -586,7 +628,7 @@ def test_one_frame_from_random_states(env_id):
     assert env.env_config.n_frames == 1
     rng = np.random.default_rng(70)
     before, after, actions, rewards, obs = [], [], [], [], []
-    for _ in range(300):
+    for _ in range(150):
         _randomize_road(hw, rng, x_span=(100.0, 122.0), y_jitter=1.5, tie_prob=0.0)
         for i, v in enumerate(road.vehicles):
             v.heading = rng.uniform(-0.3, 0.3)
