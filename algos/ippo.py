@@ -17,14 +17,12 @@ Differences from PureJaxRL / JaxMARL:
 - Metrics are reduced to scalars inside the scan. Progress logging is done on the host
   between jitted chunks of updates (`TrainFns.update_step` scanned by the caller), not with
   `jax.debug.callback`; the scanned `metrics` history is the record of truth.
-- `make_evaluate` runs a fixed set of episodes (greedy, random or idle policy) with the
-  same reset keys, for fair comparisons; checkpoint I/O uses `flax.serialization`.
+- Evaluation (greedy/random/idle on shared episodes) and checkpoints live in
+  `algos/evaluation.py`.
 """
 
 import dataclasses
-import json
 from collections.abc import Callable, Sequence
-from pathlib import Path
 from typing import Any, Literal, NamedTuple
 
 import distrax
@@ -34,7 +32,6 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 import tyro
-from flax import serialization
 from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 
@@ -80,8 +77,9 @@ class Config:
     """Adam learning rate."""
     anneal_lr: bool = True
     """Linearly anneal the learning rate to 0 over training."""
-    gamma: float = 0.99
-    """Discount factor."""
+    gamma: float = 0.93
+    """Discount factor; sets the speed/safety trade-off (a crash forfeits ~r/(1-gamma)):
+    0.99 crawls at 20 m/s, 0.9 drives at 25 m/s with more crashes."""
     gae_lambda: float = 0.95
     """GAE lambda."""
     clip_eps: float = 0.2
@@ -372,9 +370,7 @@ def make_train_fns(config: Config) -> TrainFns:
 
     # TRAIN LOOP
     def _update_step(runner_state: RunnerState, unused=None):
-        runner_state, (traj_batch, stats) = jax.lax.scan(
-            _env_step, runner_state, None, num_steps
-        )
+        runner_state, (traj_batch, stats) = jax.lax.scan(_env_step, runner_state, None, num_steps)
 
         # CALCULATE ADVANTAGE
         def _calculate_gae(traj_batch: Transition):
@@ -418,11 +414,15 @@ def make_train_fns(config: Config) -> TrainFns:
                     gae_std = jnp.sqrt(_masked_mean(jnp.square(gae - gae_mean), mask))
                     gae = (gae - gae_mean) / (gae_std + 1e-8)
                     loss_actor1 = ratio * gae
-                    loss_actor2 = jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * gae
+                    loss_actor2 = (
+                        jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * gae
+                    )
                     loss_actor = -_masked_mean(jnp.minimum(loss_actor1, loss_actor2), mask)
                     entropy = _masked_mean(pi.entropy(), mask)
 
-                    total_loss = loss_actor + config.vf_coef * value_loss - config.ent_coef * entropy
+                    total_loss = (
+                        loss_actor + config.vf_coef * value_loss - config.ent_coef * entropy
+                    )
                     approx_kl = _masked_mean((ratio - 1.0) - log_ratio, mask)
                     clip_frac = _masked_mean(jnp.abs(ratio - 1.0) > config.clip_eps, mask)
                     return total_loss, (value_loss, loss_actor, entropy, approx_kl, clip_frac)
@@ -447,9 +447,7 @@ def make_train_fns(config: Config) -> TrainFns:
 
         rng, _rng = jax.random.split(runner_state.rng)
         update_state = (runner_state.train_state, traj_batch, advantages, targets, _rng)
-        update_state, losses = jax.lax.scan(
-            _update_epoch, update_state, None, config.update_epochs
-        )
+        update_state, losses = jax.lax.scan(_update_epoch, update_state, None, config.update_epochs)
         runner_state = runner_state._replace(train_state=update_state[0], rng=rng)
 
         # METRICS (scalars)
@@ -481,152 +479,10 @@ def make_train(config: Config) -> Callable[[jax.Array], dict]:
 
     def train(rng):
         runner_state = fns.init(rng)
-        runner_state, metrics = jax.lax.scan(
-            fns.update_step, runner_state, None, fns.num_updates
-        )
+        runner_state, metrics = jax.lax.scan(fns.update_step, runner_state, None, fns.num_updates)
         return {"runner_state": runner_state, "metrics": metrics}
 
     return train
-
-
-# EVALUATION
-POLICIES = ("greedy", "random", "idle")
-IDLE_ACTION = 1  # DiscreteMetaAction IDLE
-EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
-
-
-def make_evaluate(
-    config: Config, num_episodes: int = 256
-) -> Callable[[Any, jax.Array, jax.Array], dict[str, jax.Array]]:
-    """`evaluate(network_params, key, policy_id) -> metrics` over `num_episodes` parallel
-    episodes, each reset from `split(key, num_episodes)` (same key => same initial states
-    for every policy) and run to its end without auto-reset.
-
-    `policy_id` indexes `POLICIES`: 0 greedy (argmax of the actor), 1 uniform random,
-    2 always IDLE. It is a traced int, so one compilation serves all three.
-
-    Metrics: "return" (mean per-agent return), "crash_rate" (fraction of agent-episodes
-    with a crash), "speed" (mean over the steps agents were alive) [m/s],
-    "episode_length" [steps], and "return_per_agent", "crash_rate_per_agent"
-    (num_agents,).
-    """
-    env, env_params = make_env(config)
-    network = make_network(config, env.num_actions)
-    num_agents = env.num_agents
-    max_steps = int(np.ceil(float(env_params.duration) * env.env_config.policy_frequency))
-
-    def act(network_params, obs, key, policy_id):
-        pi, _ = network.apply(network_params, obs)
-        greedy = jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
-        random = jax.random.randint(key, obs.shape[:2], 0, env.num_actions, jnp.int32)
-        idle = jnp.full(obs.shape[:2], IDLE_ACTION, jnp.int32)
-        return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
-
-    def evaluate(network_params, key, policy_id):
-        key_reset, key_act = jax.random.split(key)
-        obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(
-            jax.random.split(key_reset, num_episodes), env_params
-        )
-        alive = jnp.ones((num_episodes, num_agents), bool)
-        running = jnp.ones((num_episodes,), bool)
-        zeros = jnp.zeros((num_episodes, num_agents), jnp.float32)
-
-        def _step(carry, key):
-            obs, state, alive, running, ret, crashed, speed_sum, length = carry
-            action = act(network_params, obs, key, policy_id)
-            obs, state, reward, terminated, _, info = jax.vmap(
-                env.step_env, in_axes=(0, 0, 0, None)
-            )(jax.random.split(key, num_episodes), state, action, env_params)
-            valid = alive & running[:, None]
-            ret = ret + reward * valid
-            crashed = crashed | (info["crashed"] & valid)
-            speed_sum = speed_sum + jnp.where(valid, info["speed"], 0.0)
-            length = length + running
-            alive = alive & ~terminated
-            running = running & ~info["done"]
-            return (obs, state, alive, running, ret, crashed, speed_sum, length), valid
-
-        carry = (obs, state, alive, running, zeros, zeros > 0, zeros, jnp.zeros(num_episodes))
-        carry, valid = jax.lax.scan(_step, carry, jax.random.split(key_act, max_steps))
-        _, _, _, _, ret, crashed, speed_sum, length = carry
-        return {
-            "return": jnp.mean(ret),
-            "crash_rate": jnp.mean(crashed),
-            "speed": jnp.sum(speed_sum) / jnp.maximum(jnp.sum(valid), 1),
-            "episode_length": jnp.mean(length),
-            "return_per_agent": jnp.mean(ret, axis=0),
-            "crash_rate_per_agent": jnp.mean(crashed, axis=0),
-        }
-
-    return evaluate
-
-
-def evaluate_policies(
-    config: Config, network_params: Any, num_episodes: int = 256, seed: int = 0
-) -> dict[str, dict[str, Any]]:
-    """Greedy policy of every training seed, and the random and idle baselines, on the same
-    `num_episodes` episodes. `network_params` has a leading seed axis.
-
-    Returns:
-        {"greedy": {...}, "random": {...}, "idle": {...}}: each holds the scalar metrics
-        (greedy: mean over seeds, plus "per_seed" lists) and per-agent lists.
-    """
-    evaluate = jax.jit(make_evaluate(config, num_episodes))
-    key = jax.random.key(seed)
-    num_seeds = jax.tree.leaves(network_params)[0].shape[0]
-    seed_params = [jax.tree.map(lambda x, i=i: x[i], network_params) for i in range(num_seeds)]
-    results = {}
-    for policy_id, policy in enumerate(POLICIES):
-        runs = [
-            jax.device_get(evaluate(params, key, policy_id))
-            for params in (seed_params if policy == "greedy" else seed_params[:1])
-        ]
-        summary = {k: float(np.mean([r[k] for r in runs])) for k in EVAL_METRICS}
-        for k in ("return_per_agent", "crash_rate_per_agent"):
-            summary[k] = np.mean([r[k] for r in runs], axis=0).round(4).tolist()
-        if policy == "greedy":
-            summary["per_seed"] = {k: [float(r[k]) for r in runs] for k in EVAL_METRICS}
-        summary["episodes"] = num_episodes
-        results[policy] = summary
-    return results
-
-
-def format_table(results: dict[str, dict[str, Any]]) -> str:
-    """Plain-text comparison table of `evaluate_policies` results."""
-    lines = [f"{'policy':<8} {'return':>8} {'crash rate':>11} {'speed [m/s]':>12} {'length':>7}"]
-    for policy, r in results.items():
-        lines.append(
-            f"{policy:<8} {r['return']:>8.2f} {r['crash_rate']:>11.1%} "
-            f"{r['speed']:>12.2f} {r['episode_length']:>7.1f}"
-        )
-    return "\n".join(lines)
-
-
-# CHECKPOINTS
-def save_checkpoint(run_dir: str | Path, config: Config, network_params: Any) -> Path:
-    """Write `config.json` and `checkpoint.msgpack` (flax serialization) into `run_dir`.
-    `network_params` may carry a leading seed axis (num_seeds)."""
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
-    path = run_dir / "checkpoint.msgpack"
-    path.write_bytes(serialization.to_bytes(jax.device_get(network_params)))
-    return path
-
-
-def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
-    """Inverse of `save_checkpoint`: (config, network params with a leading seed axis)."""
-    run_dir = Path(run_dir)
-    fields = json.loads((run_dir / "config.json").read_text())
-    fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
-    config = Config(**fields)
-    env, _ = make_env(config)
-    network = make_network(config, env.num_actions)
-    obs = jnp.zeros((1, *env.observation_shape[1:]))
-    keys = jax.random.split(jax.random.key(0), config.num_seeds)
-    template = jax.vmap(lambda k: network.init(k, obs))(keys)
-    params = serialization.from_bytes(template, (run_dir / "checkpoint.msgpack").read_bytes())
-    return config, params
 
 
 def main():

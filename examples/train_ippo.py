@@ -22,11 +22,13 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from algos import ippo  # noqa: E402
+from algos import evaluation, ippo  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
 class Args(ippo.Config):
+    """Train IPPO on multi-agent highway, then evaluate greedy vs random/idle baselines."""
+
     run_dir: str | None = None
     """Output folder (default: runs/ippo_<env_id>__<seed>__<timestamp>)."""
     updates_per_chunk: int = 6
@@ -49,7 +51,7 @@ def plot_curve(path: Path, history: dict[str, np.ndarray], results: dict) -> Non
     fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
     for ax, (key, title) in zip(axes, panels, strict=True):
         for s, (x, y) in enumerate(zip(history["env_steps"], history[key], strict=True)):
-            ax.plot(x, y, label=f"train seed {s}")
+            ax.plot(x, y, label=f"train seed {s} (sampled actions)")
         eval_key = {"episode_return": "return"}.get(key, key)
         for (policy, r), style in zip(results.items(), ("-", "--", ":"), strict=True):
             ax.axhline(r[eval_key], color="k", ls=style, lw=0.8, label=f"eval {policy}")
@@ -59,19 +61,28 @@ def plot_curve(path: Path, history: dict[str, np.ndarray], results: dict) -> Non
     fig.savefig(path, dpi=100)
 
 
+def chunk_summary(m: dict[str, np.ndarray]) -> dict[str, float]:
+    """Return and crash rate weighted by finished episodes, mean speed and entropy."""
+    w = np.maximum(m["episodes"], 1)
+    out = {k: float(np.sum(m[k] * w) / np.sum(w)) for k in ("episode_return", "crash_rate")}
+    return {**out, "speed": float(m["speed"].mean()), "entropy": float(m["entropy"].mean())}
+
+
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
     steps_per_update = args.num_envs * args.num_steps
     num_updates = max(args.total_timesteps // steps_per_update, 1)
     chunk = min(args.updates_per_chunk, num_updates)
-    num_updates -= num_updates % chunk
+    num_chunks = num_updates // chunk
+    num_updates = num_chunks * chunk
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(ippo.Config)}
     config = ippo.Config(**{**fields, "total_timesteps": num_updates * steps_per_update})
     run_dir = Path(args.run_dir or f"runs/ippo_{args.env_id}__{args.seed}__{int(time.time())}")
     run_dir.mkdir(parents=True, exist_ok=True)
-    print(f"{num_updates} updates x {steps_per_update} env steps, {args.num_seeds} seed(s) -> {run_dir}")
+    print(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)")
 
+    # COMPILE: init, and one chunk of `chunk` updates (ahead of time, to time it).
     fns = ippo.make_train_fns(config)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
     t0 = time.perf_counter()
@@ -79,38 +90,40 @@ def main():
     run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.update_step, rs, None, chunk))
     run_chunk = jax.jit(run_chunk, donate_argnums=0).lower(runner_state).compile()
     compile_time = time.perf_counter() - t0
-    print(f"compiled in {compile_time:.1f} s")
+    print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 
+    # TRAIN: jitted chunks; log between them.
     history, t_train = {}, time.perf_counter()
     with open(run_dir / "metrics.csv", "w", newline="") as f_m, \
          open(run_dir / "progress.csv", "w", newline="") as f_p:  # fmt: skip
         metrics_csv, progress_csv = csv.writer(f_m), csv.writer(f_p)
-        progress_csv.writerow(["chunk", "env_steps", "wall_s", "env_steps_per_s", "return", "crash_rate", "speed"])
-        for c in range(num_updates // chunk):
+        progress_csv.writerow(["chunk", "env_steps", "wall_s", "env_steps_per_s",
+                               "episode_return", "crash_rate", "speed", "entropy"])  # fmt: skip
+        for c in range(num_chunks):
             t0 = time.perf_counter()
             runner_state, metrics = jax.block_until_ready(run_chunk(runner_state))
-            dt = time.perf_counter() - t0
+            sps = chunk * steps_per_update * config.num_seeds / (time.perf_counter() - t0)
             m = jax.tree.map(np.asarray, metrics)  # (num_seeds, chunk) each
             if c == 0:
                 metrics_csv.writerow(["seed", "update", *m])
-            for s in range(config.num_seeds):
-                for u in range(chunk):
-                    metrics_csv.writerow([s, c * chunk + u, *(m[k][s, u] for k in m)])
+            for s, u in np.ndindex(config.num_seeds, chunk):
+                metrics_csv.writerow([s, c * chunk + u, *(m[k][s, u] for k in m)])
             for k, v in m.items():
                 history[k] = np.concatenate([history[k], v], axis=1) if k in history else v
-            w = np.maximum(m["episodes"], 1)  # weight rollouts by finished episodes
-            ret, crash = (float(np.sum(m[k] * w) / np.sum(w)) for k in ("episode_return", "crash_rate"))
-            steps, sps = int(m["env_steps"][0, -1]), chunk * steps_per_update * config.num_seeds / dt
-            progress_csv.writerow([c, steps, round(time.perf_counter() - t_train, 2), round(sps), ret, crash, float(m["speed"].mean())])
+            steps, cs = int(m["env_steps"][0, -1]), chunk_summary(m)
+            wall = time.perf_counter() - t_train
+            progress_csv.writerow([c, steps, round(wall, 2), round(sps), *cs.values()])
             f_m.flush(), f_p.flush()
-            print(f"[{c + 1:>3}/{num_updates // chunk}] env steps {steps:>9,d} | {sps:>6,.0f} env-steps/s | "
-                  f"return {ret:6.2f} | crash {crash:6.1%} | speed {m['speed'].mean():5.2f} | entropy {m['entropy'].mean():.3f}")  # fmt: skip
+            print(f"[{c + 1:>3}/{num_chunks}] env steps {steps:>9,d} | {sps:>6,.0f} env-steps/s"
+                  f" | return {cs['episode_return']:6.2f} | crash {cs['crash_rate']:6.1%}"
+                  f" | speed {cs['speed']:5.2f} | entropy {cs['entropy']:.3f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
 
+    # SAVE, EVALUATE, PLOT
     network_params = runner_state.train_state.params
-    ippo.save_checkpoint(run_dir, config, network_params)
+    evaluation.save_checkpoint(run_dir, config, network_params)
     t0 = time.perf_counter()
-    results = ippo.evaluate_policies(config, network_params, args.eval_episodes, args.eval_seed)
+    results = evaluation.evaluate_policies(config, network_params, args.eval_episodes, args.eval_seed)
     eval_time = time.perf_counter() - t0
     plot_curve(run_dir / "learning_curve.png", history, results)
     env_steps = num_updates * steps_per_update * config.num_seeds
@@ -132,9 +145,12 @@ def main():
         "config": dataclasses.asdict(config),
     }
     (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"\ntrain {train_time:.0f} s + compile {compile_time:.0f} s, {summary['train']['env_steps_per_s']:,.0f} env-steps/s; "
-          f"eval {eval_time:.0f} s; total {summary['total_wall_time_s']:.0f} s")  # fmt: skip
-    print(f"eval over {args.eval_episodes} episodes (per-agent metrics):\n{ippo.format_table(results)}")
+    t = summary["train"]
+    print(f"\ntrain {train_time:.0f} s + compile {compile_time:.0f} s "
+          f"({t['env_steps_per_s']:,.0f} env-steps/s), eval {eval_time:.0f} s, "
+          f"total {summary['total_wall_time_s']:.0f} s")  # fmt: skip
+    print(f"greedy vs baselines, {args.eval_episodes} episodes, per-agent metrics:")
+    print(evaluation.format_table(results))
 
 
 if __name__ == "__main__":
