@@ -50,8 +50,10 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
         results.append(run_episode(env_id, config, seed, policy, until_truncated=until_truncated))
         r = results[-1]
         status = "ok" if r.first_divergence is None else f"DIVERGED at step {r.first_divergence}"
+        if r.first_over_tolerance is not None:
+            status += f" (over tolerance from step {r.first_over_tolerance})"
         print(f"  [{name}] seed {seed} ({i + 1}/{seeds}): {r.steps} steps, {status}", flush=True)
-        if r.first_divergence is not None:
+        if r.first_divergence is not None or r.first_over_tolerance is not None:
             for m in r.mismatches[:3]:
                 print(f"      {m}", flush=True)
     diverged = [r for r in results if r.first_divergence is not None]
@@ -67,6 +69,7 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
             f"max_{f}_error": max(r.max_errors[f] for r in results)
             for f in ("position", "speed", "heading", "obs", "reward")
         },
+        "over_tolerance_seeds": [r.seed for r in results if r.first_over_tolerance is not None],
         "diverged_seeds": [r.seed for r in diverged],
         "first_divergence_steps": [r.first_divergence for r in diverged],
     }
@@ -76,16 +79,18 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
 def to_markdown(rows):
     head = (
         "| config | policy | seeds | steps | crashes | max pos err [m] | max speed err | "
-        "max heading err | max obs err | max reward err | diverged seeds | first divergence |"
+        "max heading err | max obs err | max reward err | seeds > 1e-6 m | "
+        "discrete divergences | first divergence |"
     )
-    lines = [head, "|" + "---|" * 12]
+    lines = [head, "|" + "---|" * 13]
     for r in rows:
         lines.append(
             f"| {r['config']} | {r['policy']} | {r['seeds']} | {r['steps']} | "
             f"{r['crashed_episodes']} | {r['max_position_error']:.1e} | "
             f"{r['max_speed_error']:.1e} | {r['max_heading_error']:.1e} | "
             f"{r['max_obs_error']:.1e} | {r['max_reward_error']:.1e} | "
-            f"{len(r['diverged_seeds'])} | {r['first_divergence_steps'] or '-'} |"
+            f"{len(r['over_tolerance_seeds'])} | {len(r['diverged_seeds'])} | "
+            f"{r['first_divergence_steps'] or '-'} |"
         )
     return "\n".join(lines)
 

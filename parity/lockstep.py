@@ -44,9 +44,11 @@ class EpisodeResult:
         steps: env steps run.
         max_errors: max error per field over the episode (position [m], heading, speed,
             obs, reward).
-        first_divergence: first step with a discrete mismatch or a continuous error above
-            tolerance, or None.
+        first_divergence: first step with a discrete mismatch (lane, target lane, crashed,
+            terminated/truncated) or an obs/reward error above tolerance, or None.
         mismatches: messages of the first diverging step.
+        first_over_tolerance: first step with a position/heading/speed error above
+            tolerance but no discrete mismatch (the run goes on), or None.
         terminated_step, truncated_step: step at which highway-env ended the episode.
     """
 
@@ -55,6 +57,7 @@ class EpisodeResult:
     max_errors: dict[str, float]
     first_divergence: int | None
     mismatches: list[str]
+    first_over_tolerance: int | None
     terminated_step: int | None
     truncated_step: int | None
 
@@ -78,7 +81,8 @@ def run_episode(
 
     Each step compares every vehicle's position, heading, speed, lane, target lane and
     crashed flag, the observation, agent 0's reward against highway-env's scalar reward,
-    and terminated/truncated. The run stops at the first divergence, or at the end of
+    and terminated/truncated. A position/heading/speed error above tolerance is recorded
+    and the run goes on; it stops at the first discrete divergence, or at the end of
     highway-env's episode (with `until_truncated`, it keeps stepping after a crash until
     the time limit, as highway-env allows).
     """
@@ -93,7 +97,7 @@ def run_episode(
     rng = np.random.default_rng(seed)
     key = jax.random.key(0)
     max_errors = {f: 0.0 for f in ("position", "heading", "speed", "obs", "reward")}
-    result = EpisodeResult(seed, 0, max_errors, None, [], None, None)
+    result = EpisodeResult(seed, 0, max_errors, None, [], None, None, None)
     t = 0
     while True:
         action = act(t, rng)
@@ -101,7 +105,7 @@ def run_episode(
         obs, state, reward, terminated, truncated, _ = step_fn(
             key, state, np.asarray(action), params
         )
-        errors, mismatches = compare_vehicles(
+        errors, over, mismatches = compare_vehicles(
             t, state.vehicles, state_from_highway_env(hw).vehicles, atol_position
         )
         obs_err = float(np.max(np.abs(np.asarray(obs) - np.asarray(obs_h))))
@@ -121,6 +125,9 @@ def run_episode(
         for f, e in errors.items():
             max_errors[f] = max(max_errors[f], e)
         result.steps = t + 1
+        if over and result.first_over_tolerance is None:
+            result.first_over_tolerance = t
+            result.mismatches = over
         if mismatches:
             result.first_divergence, result.mismatches = t, mismatches
             break
