@@ -42,13 +42,14 @@ _BENCH_DIR = Path(__file__).resolve().parent
 sys.path.insert(0, str(_BENCH_DIR.parent))  # jaxhighway from the repo checkout
 sys.path.insert(0, str(_BENCH_DIR))  # bench/peers.py
 
-import jaxhighway  # noqa: E402
 from peers import (  # noqa: E402
     MULTI_AGENT_CONFIG,
     envpool_available,
     envpool_steps_per_sec,
     highway_env_steps_per_sec,
 )
+
+import jaxhighway  # noqa: E402
 
 # Benchmarked setups: name -> jaxhighway/highway-env id, config, EnvPool task
 # (None: EnvPool has no port of it), highway-env peer steps per repeat.
@@ -240,8 +241,10 @@ def bench_jaxhighway(
         t0 = time.perf_counter()
         carry = jax.block_until_ready(compiled(carry, params))
         walls.append(time.perf_counter() - t0)
-        log(f"      run {r + 1}/{args.repeats}: {walls[-1]:.3f} s "
-            f"({env_steps / walls[-1]:,.0f} env-steps/s)")
+        log(
+            f"      run {r + 1}/{args.repeats}: {walls[-1]:.3f} s "
+            f"({env_steps / walls[-1]:,.0f} env-steps/s)"
+        )
     episodes = int(carry[3]["episodes"]) - episodes_before
     rates = [env_steps / w for w in walls]
     return {
@@ -277,8 +280,10 @@ def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
         result = highway_env_steps_per_sec(
             spec["env_id"], spec["config"], steps, args.seed, args.repeats
         )
-        log(f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
-            f"({time.perf_counter() - t0:.1f} s)")
+        log(
+            f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
+            f"({time.perf_counter() - t0:.1f} s)"
+        )
         peers.append({"simulator": "highway-env", "env": case, "setup": "1 env", **result})
     for case in cases:
         task = ENV_CASES[case]["envpool_task"]
@@ -287,19 +292,31 @@ def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
         setup = f"{args.envpool_num_envs} envs, {args.envpool_threads} threads"
         if not envpool_available():
             log(f"  envpool {task}: not installed (pip install envpool)")
-            peers.append({"simulator": "envpool", "env": case, "task": task,
-                          "setup": setup, "env_steps_per_s": None})
+            peers.append(
+                {
+                    "simulator": "envpool",
+                    "env": case,
+                    "task": task,
+                    "setup": setup,
+                    "env_steps_per_s": None,
+                }
+            )
             continue
         log(f"  envpool {task} ({setup}): {args.envpool_steps} batched steps x {args.repeats}")
         t0 = time.perf_counter()
         result = envpool_steps_per_sec(
-            task, args.envpool_num_envs, args.envpool_threads, args.envpool_steps,
-            args.seed, args.repeats,
+            task,
+            args.envpool_num_envs,
+            args.envpool_threads,
+            args.envpool_steps,
+            args.seed,
+            args.repeats,
         )
-        log(f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
-            f"({time.perf_counter() - t0:.1f} s)")
-        peers.append({"simulator": "envpool", "env": case, "task": task, "setup": setup,
-                      **result})
+        log(
+            f"    -> {result['env_steps_per_s']:,.1f} env-steps/s "
+            f"({time.perf_counter() - t0:.1f} s)"
+        )
+        peers.append({"simulator": "envpool", "env": case, "task": task, "setup": setup, **result})
     return peers
 
 
@@ -315,17 +332,19 @@ def compute_ratios(results, peers) -> list[dict[str, Any]]:
             key = "highway_env" if p["simulator"] == "highway-env" else "envpool"
             target = TARGETS[key] if r["env"] == "highway-v0" else None
             ratio = r["env_steps_per_s"] / p["env_steps_per_s"]
-            ratios.append({
-                "env": r["env"],
-                "num_envs": r["num_envs"],
-                "peer": p["simulator"],
-                "peer_setup": p["setup"],
-                "jaxhighway_env_steps_per_s": r["env_steps_per_s"],
-                "peer_env_steps_per_s": p["env_steps_per_s"],
-                "ratio": ratio,
-                "target": target,
-                "meets_target": None if target is None else ratio >= target,
-            })
+            ratios.append(
+                {
+                    "env": r["env"],
+                    "num_envs": r["num_envs"],
+                    "peer": p["simulator"],
+                    "peer_setup": p["setup"],
+                    "jaxhighway_env_steps_per_s": r["env_steps_per_s"],
+                    "peer_env_steps_per_s": p["env_steps_per_s"],
+                    "ratio": ratio,
+                    "target": target,
+                    "meets_target": None if target is None else ratio >= target,
+                }
+            )
     return ratios
 
 
@@ -355,8 +374,7 @@ def tables(report: dict[str, Any]) -> str:
         "",
         "## jaxhighway",
         "",
-        "| env | num_envs | T | env-steps/s | min | max | wall s/run | compile s "
-        "| episodes done |",
+        "| env | num_envs | T | env-steps/s | min | max | wall s/run | compile s | episodes done |",
         "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in report["jaxhighway"]:
@@ -377,8 +395,9 @@ def tables(report: dict[str, Any]) -> str:
         for p in report["peers"]:
             name = p["simulator"] + (f" {p['task']}" if "task" in p else "")
             if p["env_steps_per_s"] is None:
-                lines.append(f"| {name} | {CASE_LABELS[p['env']]} | {p['setup']} "
-                             f"| not installed | | |")
+                lines.append(
+                    f"| {name} | {CASE_LABELS[p['env']]} | {p['setup']} | not installed | | |"
+                )
                 continue
             lines.append(
                 f"| {name} | {CASE_LABELS[p['env']]} | {p['setup']} "
@@ -420,31 +439,57 @@ def parse_args(argv=None) -> argparse.Namespace:
         description=__doc__.splitlines()[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    parser.add_argument("--num-envs", type=int, nargs="+", default=list(DEFAULT_NUM_ENVS),
-                        help="numbers of parallel envs")
-    parser.add_argument("--steps", type=int, default=None,
-                        help="scan length T for every run (default: per env and num_envs, "
-                             "aiming at a few seconds a run; see DEFAULT_STEPS)")
-    parser.add_argument("--repeats", type=int, default=3,
-                        help="timed runs per measurement (median reported); also used "
-                             "for the peers")
-    parser.add_argument("--warmup", type=int, default=1,
-                        help="untimed runs after compiling, before the timed runs")
-    parser.add_argument("--envs", nargs="+", choices=list(ENV_CASES),
-                        default=list(ENV_CASES), help="subset of setups")
-    parser.add_argument("--skip-peers", action="store_true",
-                        help="do not measure highway-env and EnvPool")
-    parser.add_argument("--highway-env-steps", type=int, default=None,
-                        help="env.step calls per repeat for highway-env (default: 30 for "
-                             "highway-v0 and multi-agent, 150 for highway-fast-v0)")
+    parser.add_argument(
+        "--num-envs",
+        type=int,
+        nargs="+",
+        default=list(DEFAULT_NUM_ENVS),
+        help="numbers of parallel envs",
+    )
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="scan length T for every run (default: per env and num_envs, "
+        "aiming at a few seconds a run; see DEFAULT_STEPS)",
+    )
+    parser.add_argument(
+        "--repeats",
+        type=int,
+        default=3,
+        help="timed runs per measurement (median reported); also used for the peers",
+    )
+    parser.add_argument(
+        "--warmup", type=int, default=1, help="untimed runs after compiling, before the timed runs"
+    )
+    parser.add_argument(
+        "--envs",
+        nargs="+",
+        choices=list(ENV_CASES),
+        default=list(ENV_CASES),
+        help="subset of setups",
+    )
+    parser.add_argument(
+        "--skip-peers", action="store_true", help="do not measure highway-env and EnvPool"
+    )
+    parser.add_argument(
+        "--highway-env-steps",
+        type=int,
+        default=None,
+        help="env.step calls per repeat for highway-env (default: 30 for "
+        "highway-v0 and multi-agent, 150 for highway-fast-v0)",
+    )
     parser.add_argument("--envpool-num-envs", type=int, default=1024)
     parser.add_argument("--envpool-threads", type=int, default=2)
-    parser.add_argument("--envpool-steps", type=int, default=50,
-                        help="batched step calls per repeat for EnvPool")
+    parser.add_argument(
+        "--envpool-steps", type=int, default=50, help="batched step calls per repeat for EnvPool"
+    )
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--out", default=None,
-                        help="write <out>.json and <out>.md, e.g. "
-                             "bench/results/env_throughput")
+    parser.add_argument(
+        "--out",
+        default=None,
+        help="write <out>.json and <out>.md, e.g. bench/results/env_throughput",
+    )
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.warmup < 0 or (args.steps is not None and args.steps < 1):
         parser.error("--repeats and --steps must be >= 1, --warmup >= 0")
@@ -468,8 +513,10 @@ def main(argv=None) -> dict[str, Any]:
     combos = [(c, n) for c in args.envs for n in args.num_envs]
     results = []
     reset_s = {}
-    log(f"jaxhighway: {len(combos)} measurements, {args.warmup} untimed + "
-        f"{args.repeats} timed runs each")
+    log(
+        f"jaxhighway: {len(combos)} measurements, {args.warmup} untimed + "
+        f"{args.repeats} timed runs each"
+    )
     i = 0
     for case in args.envs:
         spec = ENV_CASES[case]
@@ -477,18 +524,24 @@ def main(argv=None) -> dict[str, Any]:
         t0 = time.perf_counter()
         batch = reset_batch(env, params, max(args.num_envs), args.seed)
         reset_s[case] = time.perf_counter() - t0
-        log(f"{CASE_LABELS[case]}: reset {max(args.num_envs)} envs (compile included) "
-            f"in {reset_s[case]:.1f} s")
+        log(
+            f"{CASE_LABELS[case]}: reset {max(args.num_envs)} envs (compile included) "
+            f"in {reset_s[case]:.1f} s"
+        )
         for num_envs in args.num_envs:
             i += 1
             steps = args.steps or default_steps(case, num_envs)
-            log(f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
-                f"({num_envs * steps:,} env-steps/run)")
+            log(
+                f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
+                f"({num_envs * steps:,} env-steps/run)"
+            )
             r = bench_jaxhighway(env, params, batch, case, num_envs, steps, args, log)
             first = ", ".join(f"{s:.2f}" for s in r["first_run_s"]) or "-"
-            log(f"    compile {r['compile_s']:.1f} s, first run {first} s -> median "
+            log(
+                f"    compile {r['compile_s']:.1f} s, first run {first} s -> median "
                 f"{r['env_steps_per_s']:,.1f} env-steps/s "
-                f"({r['episodes_finished_in_timed_runs']} episodes finished)")
+                f"({r['episodes_finished_in_timed_runs']} episodes finished)"
+            )
             results.append(r)
         del batch
 

@@ -225,9 +225,7 @@ def main() -> None:
         ),
     ]
     for env_id, setup, config, steps in highway_cases:
-        result = highway_env_steps_per_sec(
-            env_id, config, steps, args.seed, args.repeats
-        )
+        result = highway_env_steps_per_sec(env_id, config, steps, args.seed, args.repeats)
         rows.append((f"highway-env {env_id}", setup, result))
 
     envpool_setup = f"{args.envpool_num_envs} envs, {args.envpool_threads} threads"
@@ -245,10 +243,7 @@ def main() -> None:
             result = None
         rows.append((f"envpool {task_id}", envpool_setup, result))
 
-    header = (
-        f"{'simulator':<28} {'setup':<42} "
-        f"{'env-steps/s':>12} {'steps':>8} {'wall s':>8}"
-    )
+    header = f"{'simulator':<28} {'setup':<42} {'env-steps/s':>12} {'steps':>8} {'wall s':>8}"
     print(header)
     print("-" * len(header))
     for name, setup, result in rows:

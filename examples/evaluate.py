@@ -41,7 +41,8 @@ class Args:
 
 
 def evaluate_in_highway_env(config: ippo.Config, params, episodes: int, seed: int) -> dict:
-    """Greedy/random/idle episodes in highway-env; per-agent metrics as in `evaluation.make_evaluate`.
+    """Greedy/random/idle episodes in highway-env; per-agent metrics as in
+    `evaluation.make_evaluate`.
 
     Per-agent rewards are jaxhighway's per-agent formula on the translated state (highway-env
     rewards agent 0 only); `obs_max_abs_diff` compares highway-env's own observation with
@@ -67,7 +68,9 @@ def evaluate_in_highway_env(config: ippo.Config, params, episodes: int, seed: in
         pi, _ = network.apply(params, obs)
         greedy = jnp.argmax(pi.logits, -1)
         random = jax.random.randint(key, greedy.shape, 0, env.num_actions)
-        action = jnp.select([policy_id == 0, policy_id == 1], [greedy, random], evaluation.IDLE_ACTION)
+        action = jnp.select(
+            [policy_id == 0, policy_id == 1], [greedy, random], evaluation.IDLE_ACTION
+        )
         return obs, action
 
     @jax.jit

@@ -123,7 +123,9 @@ def main():
     network_params = runner_state.train_state.params
     evaluation.save_checkpoint(run_dir, config, network_params)
     t0 = time.perf_counter()
-    results = evaluation.evaluate_policies(config, network_params, args.eval_episodes, args.eval_seed)
+    results = evaluation.evaluate_policies(
+        config, network_params, args.eval_episodes, args.eval_seed
+    )
     eval_time = time.perf_counter() - t0
     plot_curve(run_dir / "learning_curve.png", history, results)
     env_steps = num_updates * steps_per_update * config.num_seeds

@@ -56,12 +56,17 @@ def polygons_intersecting(
     normal = jnp.stack(
         [-edges_to[..., 1] + edges_from[..., 1], edges_to[..., 0] - edges_from[..., 0]], -1
     )
-    normal = normal / jnp.sqrt(
-        normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1]
-    )[..., None]
+    normal = (
+        normal
+        / jnp.sqrt(normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1])[..., None]
+    )
     # (..., 8 axes, 4 corners) projections.
-    proj_a = a[..., None, :, 0] * normal[..., :, None, 0] + a[..., None, :, 1] * normal[..., :, None, 1]
-    proj_b = b[..., None, :, 0] * normal[..., :, None, 0] + b[..., None, :, 1] * normal[..., :, None, 1]
+    proj_a = (
+        a[..., None, :, 0] * normal[..., :, None, 0] + a[..., None, :, 1] * normal[..., :, None, 1]
+    )
+    proj_b = (
+        b[..., None, :, 0] * normal[..., :, None, 0] + b[..., None, :, 1] * normal[..., :, None, 1]
+    )
     min_a, max_a = proj_a.min(-1), proj_a.max(-1)
     min_b, max_b = proj_b.min(-1), proj_b.max(-1)
     intersecting = ~jnp.any(_interval_distance(min_a, max_a, min_b, max_b) > 0, axis=-1)
@@ -112,6 +117,7 @@ def handle_collisions(
     window = min(window, n - 1)
     if window < 1:
         return v, jnp.zeros((), bool)
+
     # 1. Candidate pairs: each sorted position p with its successors p + 1 .. p + window,
     # built from shifted slices of the sorted fields (no gathers), (window, n).
     def shifted(a, k, fill):
@@ -142,7 +148,9 @@ def handle_collisions(
     count = jnp.cumsum(flat.astype(jnp.int32))
     overflow = overflow | (count[-1] > max_pairs)
     pick = jnp.searchsorted(
-        count, jnp.arange(1, max_pairs + 1, dtype=jnp.int32), side="left",
+        count,
+        jnp.arange(1, max_pairs + 1, dtype=jnp.int32),
+        side="left",
         method="scan_unrolled",
     )
     valid = pick < flat.shape[0]

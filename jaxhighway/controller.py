@@ -15,9 +15,7 @@ from jaxhighway.road import local_coordinates
 from jaxhighway.utils import not_zero, wrap_to_pi
 
 
-def steering_control(
-    position: Array, heading: Array, speed: Array, target_lane: Array
-) -> Array:
+def steering_control(position: Array, heading: Array, speed: Array, target_lane: Array) -> Array:
     """Steering angle [rad] that tracks the centre of `target_lane`, clipped to +-pi/3.
 
     Args:
@@ -30,14 +28,10 @@ def steering_control(
     # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
     lane_future_heading = 0.0
     lateral_speed_command = -KP_LATERAL * r
-    heading_command = jnp.arcsin(
-        jnp.clip(lateral_speed_command / not_zero(speed), -1, 1)
-    )
+    heading_command = jnp.arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1))
     heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
     heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
-    slip_angle = jnp.arcsin(
-        jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
-    )
+    slip_angle = jnp.arcsin(jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1))
     steering_angle = jnp.arctan(2 * jnp.tan(slip_angle))
     return jnp.clip(steering_angle, -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
 

@@ -1,7 +1,6 @@
 """Intelligent Driver Model. Port of highway_env/vehicle/behavior.py::IDMVehicle.acceleration
 and IDMVehicle.desired_gap (highway-env 1.12.1)."""
 
-import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -25,9 +24,7 @@ def desired_gap(
     ab = -idm.comfort_acc_max * idm.comfort_acc_min
     rel = velocity - front_velocity
     dv = rel[..., 0] * direction[..., 0] + rel[..., 1] * direction[..., 1]
-    return (
-        idm.distance_wanted + speed * idm.time_wanted + speed * dv / (2 * jnp.sqrt(ab))
-    )
+    return idm.distance_wanted + speed * idm.time_wanted + speed * dv / (2 * jnp.sqrt(ab))
 
 
 def idm_acceleration(
@@ -88,7 +85,11 @@ def interaction_term(ego: Array, front: Array, params: EnvParams) -> Array:
     """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows (..., 7)."""
     idm = params.idm
     gap = desired_gap(
-        ego[..., SPEED], ego[..., VX:VY + 1], ego[..., COS:SIN + 1], front[..., VX:VY + 1], idm
+        ego[..., SPEED],
+        ego[..., VX : VY + 1],
+        ego[..., COS : SIN + 1],
+        front[..., VX : VY + 1],
+        idm,
     )
     d = front[..., X] - ego[..., X]
     return idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)

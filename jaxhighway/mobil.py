@@ -62,8 +62,11 @@ def mobil(
     old_following_pred_a = acceleration(
         old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre, params
     )
-    jerk = self_pred_a - self_a + m.politeness * (
-        new_following_pred_a - new_following_a + old_following_pred_a - old_following_a
+    jerk = (
+        self_pred_a
+        - self_a
+        + m.politeness
+        * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
     return safe & ~(jerk < m.lane_change_min_acc_gain)
 
@@ -105,13 +108,15 @@ def abort_lane_changes(
     pair = (
         (slots[:, None] != slots[None, :])
         & (lane[None, :] != target[:, None])
-        & (0 < d)
+        & (d > 0)
         & (d < d_star)
         & mid_change[:, None]
     )
     earlier = slots[None, :] < slots[:, None]
     # Targets of j as seen by i, when j does not abort.
-    seen_if_kept = jnp.where(earlier & ~mid_change[None, :], started_target[None, :], target[None, :])
+    seen_if_kept = jnp.where(
+        earlier & ~mid_change[None, :], started_target[None, :], target[None, :]
+    )
     static_hit = pair & (seen_if_kept == target[:, None])
     # An earlier mid-change j that aborts shows its lane, which never equals i's target.
     can_flip = static_hit & earlier & mid_change[None, :]

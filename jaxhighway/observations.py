@@ -87,7 +87,7 @@ def observe_kinematics(vehicles: Vehicles, observer: Array, config: EnvConfig) -
     dx = delta[:, 0]
     close = (dist < PERCEPTION_DISTANCE) & (jnp.arange(n) != observer)
     if not config.see_behind:
-        close = close & (-2 * LENGTH < dx)
+        close = close & (dx > -2 * LENGTH)
     key = jnp.where(close, jnp.abs(dx), jnp.inf)
     kept = min(count, n)
     order = jnp.argsort(key, stable=True)[:kept]

@@ -240,9 +240,7 @@ def near_split(x: int, num_bins: int) -> list[int]:
 def _check_keys(given: dict, allowed: dict, where: str) -> None:
     unknown = sorted(set(given) - set(allowed))
     if unknown:
-        raise ValueError(
-            f"unknown {where} key(s) {unknown}; allowed keys: {sorted(allowed)}"
-        )
+        raise ValueError(f"unknown {where} key(s) {unknown}; allowed keys: {sorted(allowed)}")
 
 
 def _resolve_observation(obs_cfg: dict) -> tuple[dict, bool]:
@@ -264,8 +262,7 @@ def _resolve_observation(obs_cfg: dict) -> tuple[dict, bool]:
     bad = [f for f in resolved["features"] if f not in KINEMATICS_FEATURES]
     if bad or not resolved["features"]:
         raise NotImplementedError(
-            f"observation features {bad} are not supported; supported: "
-            f"{list(KINEMATICS_FEATURES)}"
+            f"observation features {bad} are not supported; supported: {list(KINEMATICS_FEATURES)}"
         )
     count = resolved["vehicles_count"]
     if not isinstance(count, int) or count < 2:
@@ -275,18 +272,16 @@ def _resolve_observation(obs_cfg: dict) -> tuple[dict, bool]:
         )
     if resolved["order"] != "sorted":
         raise NotImplementedError(
-            f"observation order={resolved['order']!r} is not supported; supported: "
-            "'sorted'"
+            f"observation order={resolved['order']!r} is not supported; supported: 'sorted'"
         )
     fr = resolved["features_range"]
-    if fr is not None:
-        if not isinstance(fr, dict) or any(
-            len(v) != 2 or not v[1] > v[0] for v in fr.values()
-        ):
-            raise ValueError(
-                "observation features_range must map feature names to [lo, hi] with "
-                f"hi > lo; got {fr!r}"
-            )
+    if fr is not None and (
+        not isinstance(fr, dict) or any(len(v) != 2 or not v[1] > v[0] for v in fr.values())
+    ):
+        raise ValueError(
+            "observation features_range must map feature names to [lo, hi] with "
+            f"hi > lo; got {fr!r}"
+        )
     if multi:
         return {"type": "MultiAgentObservation", "observation_config": resolved}, True
     return resolved, False
@@ -356,7 +351,8 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
     _require(is_int(cfg["vehicles_count"]) and cfg["vehicles_count"] >= 0,
              "vehicles_count", cfg["vehicles_count"], "it must be an int >= 0")  # fmt: skip
     _require(is_int(cfg["controlled_vehicles"]) and cfg["controlled_vehicles"] >= 1,
-             "controlled_vehicles", cfg["controlled_vehicles"], "it must be an int >= 1")  # fmt: skip
+             "controlled_vehicles", cfg["controlled_vehicles"],
+             "it must be an int >= 1")  # fmt: skip
     for key in ("simulation_frequency", "policy_frequency"):
         _require(is_num(cfg[key]) and cfg[key] > 0, key, cfg[key], "it must be > 0")
     _require(cfg["policy_frequency"] <= cfg["simulation_frequency"], "policy_frequency",

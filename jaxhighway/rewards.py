@@ -32,7 +32,9 @@ def reward_components(
         "collision_reward": v.crashed[controlled].astype(dtype),
         "right_lane_reward": lane.astype(dtype) / max(lanes_count - 1, 1),
         "high_speed_reward": jnp.clip(scaled_speed, 0, 1),
-        "on_road_reward": is_on_road(v.position[controlled], v.lane_index[controlled]).astype(dtype),
+        "on_road_reward": is_on_road(v.position[controlled], v.lane_index[controlled]).astype(
+            dtype
+        ),
     }
 
 

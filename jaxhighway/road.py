@@ -32,7 +32,7 @@ def on_lane(s: Array, r: Array, margin: float = 0.0) -> Array:
     Source: highway_env/road/lane.py::AbstractLane.on_lane
     """
     return (jnp.abs(r) <= LANE_WIDTH / 2 + margin) & (
-        (-VEHICLE_LENGTH_MARGIN <= s) & (s < LANE_LENGTH + VEHICLE_LENGTH_MARGIN)
+        (s >= -VEHICLE_LENGTH_MARGIN) & (s < LANE_LENGTH + VEHICLE_LENGTH_MARGIN)
     )
 
 
@@ -41,9 +41,7 @@ def is_reachable_from(s: Array, r: Array) -> Array:
 
     Source: highway_env/road/lane.py::AbstractLane.is_reachable_from
     """
-    return (jnp.abs(r) <= 2 * LANE_WIDTH) & (
-        (0 <= s) & (s < LANE_LENGTH + VEHICLE_LENGTH_MARGIN)
-    )
+    return (jnp.abs(r) <= 2 * LANE_WIDTH) & ((s >= 0) & (s < LANE_LENGTH + VEHICLE_LENGTH_MARGIN))
 
 
 def closest_lane_index(position: Array, heading: Array, lanes_count: int) -> Array:
@@ -59,12 +57,7 @@ def closest_lane_index(position: Array, heading: Array, lanes_count: int) -> Arr
     lanes = jnp.arange(lanes_count, dtype=jnp.int32)
     s, r = local_coordinates(position[..., None, :], lanes)  # (..., num_lanes)
     angle = jnp.abs(wrap_to_pi(heading))[..., None]
-    dist = (
-        jnp.abs(r)
-        + jnp.maximum(s - LANE_LENGTH, 0)
-        + jnp.maximum(0 - s, 0)
-        + 1.0 * angle
-    )
+    dist = jnp.abs(r) + jnp.maximum(s - LANE_LENGTH, 0) + jnp.maximum(0 - s, 0) + 1.0 * angle
     return jnp.argmin(dist, axis=-1).astype(jnp.int32)
 
 

@@ -65,9 +65,7 @@ class Vehicles:
              self.target_speed, self.speed_index, self.timer, self.delta, self.crashed,
              self.has_impact, self.check_collisions, self.is_controlled]
         )  # fmt: skip
-        chex.assert_type(
-            [self.lane_index, self.target_lane_index, self.speed_index], jnp.int32
-        )
+        chex.assert_type([self.lane_index, self.target_lane_index, self.speed_index], jnp.int32)
         chex.assert_type(
             [self.crashed, self.has_impact, self.check_collisions, self.is_controlled],
             bool,

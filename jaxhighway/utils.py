@@ -22,9 +22,7 @@ def lmap(v: Array, x: tuple, y: tuple) -> Array:
     v = jnp.asarray(v)
     # `v * 0` makes the denominator batched like `v` under vmap (a broadcast scalar
     # would be re-exposed to the rewrite); XLA does not fold float multiplies by 0.
-    num, den = jax.lax.optimization_barrier(
-        ((v - x[0]) * (y[1] - y[0]), v * 0 + (x[1] - x[0]))
-    )
+    num, den = jax.lax.optimization_barrier(((v - x[0]) * (y[1] - y[0]), v * 0 + (x[1] - x[0])))
     return y[0] + num / den
 
 

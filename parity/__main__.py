@@ -97,16 +97,29 @@ def to_markdown(rows):
 
 def main(argv=None):
     p = argparse.ArgumentParser(prog="python -m parity", description=__doc__.split("\n")[0])
-    p.add_argument("--suite", nargs="*", default=list(SUITE), choices=list(SUITE),
-                   help="named configs to run (default: all)")
+    p.add_argument(
+        "--suite",
+        nargs="*",
+        default=list(SUITE),
+        choices=list(SUITE),
+        help="named configs to run (default: all)",
+    )
     p.add_argument("--config", help="JSON file with a highway-env config dict (adds a row)")
     p.add_argument("--env-id", default="highway-v0", help="env id for --config")
     p.add_argument("--seeds", type=int, default=10, help="seeds per config")
     p.add_argument("--seed0", type=int, default=0, help="first seed")
-    p.add_argument("--policy", nargs="*", default=["random"], choices=["random", "idle", "lanes"],
-                   help="action sequences (each gives a row per config)")
-    p.add_argument("--until-truncated", action="store_true",
-                   help="keep stepping after the ego crashes, up to the time limit")
+    p.add_argument(
+        "--policy",
+        nargs="*",
+        default=["random"],
+        choices=["random", "idle", "lanes"],
+        help="action sequences (each gives a row per config)",
+    )
+    p.add_argument(
+        "--until-truncated",
+        action="store_true",
+        help="keep stepping after the ego crashes, up to the time limit",
+    )
     p.add_argument("--out", default="parity/results", help="directory for JSON and Markdown")
     args = p.parse_args(argv)
     configs = [(n, *SUITE[n]) for n in args.suite]
@@ -117,8 +130,11 @@ def main(argv=None):
     for name, env_id, config in configs:
         for policy in args.policy:
             print(f"{name} ({policy}): {env_id} {config}", flush=True)
-            rows.append(run_config(name, env_id, config, args.seeds, policy, args.seed0,
-                                   args.until_truncated))
+            rows.append(
+                run_config(
+                    name, env_id, config, args.seeds, policy, args.seed0, args.until_truncated
+                )
+            )
     table = to_markdown(rows)
     print(table)
     os.makedirs(args.out, exist_ok=True)

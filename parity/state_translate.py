@@ -18,7 +18,9 @@ def env_id_of(hw_env: Any) -> str:
     """The jaxhighway env id matching a highway-env env instance."""
     name = type(hw_env.unwrapped).__name__
     if name not in HIGHWAY_ENV_IDS:
-        raise ValueError(f"unsupported highway-env class {name}; supported: {list(HIGHWAY_ENV_IDS)}")
+        raise ValueError(
+            f"unsupported highway-env class {name}; supported: {list(HIGHWAY_ENV_IDS)}"
+        )
     return HIGHWAY_ENV_IDS[name]
 
 

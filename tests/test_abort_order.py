@@ -46,8 +46,12 @@ def test_abort_matches_sequential_loop_on_dense_lane_changes():
         target = np.clip(lane + rng.integers(-1, 2, n), 0, 2)
         speed = rng.uniform(15, 30, n)
         v = build_vehicles(
-            jnp.asarray(lane), jnp.asarray(x), jnp.asarray(speed), jnp.full(n, 4.0),
-            params, env.env_config,
+            jnp.asarray(lane),
+            jnp.asarray(x),
+            jnp.asarray(speed),
+            jnp.full(n, 4.0),
+            params,
+            env.env_config,
         ).replace(target_lane_index=jnp.asarray(target, jnp.int32))
         mid = (lane != target) & (rng.uniform(size=n) < 0.9)
         started = np.where(mid, target, np.clip(lane + rng.integers(-1, 2, n), 0, 2))
@@ -58,8 +62,14 @@ def test_abort_matches_sequential_loop_on_dense_lane_changes():
         np.testing.assert_array_equal(ours, ref)
         # Count cases where list order matters (earlier vehicles' new targets count).
         naive = sequential_abort(
-            np.asarray(v.position[:, 0]), np.asarray(v.speed), lane, target, mid, started,
-            params, in_order=False,
+            np.asarray(v.position[:, 0]),
+            np.asarray(v.speed),
+            lane,
+            target,
+            mid,
+            started,
+            params,
+            in_order=False,
         )
         flips += int(np.any(naive != ref))
     assert flips > 0, "the random scenarios never exercised the list-order dependency"

@@ -10,13 +10,13 @@ import os
 import sys
 
 import gymnasium as gym
+import helpers as H
 import highway_env  # noqa: F401  (registers the ids)
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import helpers as H
 import jaxhighway
 from jaxhighway.env import HighwayEnv
 from parity import from_highway_env
