@@ -100,16 +100,7 @@ def env_config(config: Config) -> dict[str, Any]:
     """The highway-env config dict of `config` (always multi-agent: obs and action have an
     agent axis even when controlled_vehicles == 1)."""
     cfg: dict[str, Any] = {
-        "controlled_vehicles": config.controlled_vehicles,
-        "vehicles_count": config.vehicles_count,
-        "action": {
-            "type": "MultiAgentAction",
-            "action_config": {"type": "DiscreteMetaAction"},
-        },
-        "observation": {
-            "type": "MultiAgentObservation",
-            "observation_config": {"type": "Kinematics"},
-        },
+        **jaxhighway.multi_agent_config(config.controlled_vehicles, config.vehicles_count),
         "multi_agent_termination": config.multi_agent_termination,
     }
     if config.lanes_count is not None:

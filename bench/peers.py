@@ -25,19 +25,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from jaxhighway import multi_agent_config
+
 # The multi-agent highway-env setup used throughout the jaxhighway benchmarks.
-MULTI_AGENT_CONFIG: dict[str, Any] = {
-    "controlled_vehicles": 3,
-    "vehicles_count": 10,
-    "action": {
-        "type": "MultiAgentAction",
-        "action_config": {"type": "DiscreteMetaAction"},
-    },
-    "observation": {
-        "type": "MultiAgentObservation",
-        "observation_config": {"type": "Kinematics"},
-    },
-}
+MULTI_AGENT_CONFIG: dict[str, Any] = multi_agent_config(3, 10)
 
 ENVPOOL_INSTALL_HINT = (
     "envpool is not installed; install it with "

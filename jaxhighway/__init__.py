@@ -1,7 +1,7 @@
 """jaxhighway: highway-env's highway driving as pure JAX functions."""
 
 from jaxhighway.env import HighwayEnv
-from jaxhighway.params import EnvConfig, EnvParams
+from jaxhighway.params import EnvConfig, EnvParams, multi_agent_config
 from jaxhighway.registration import make
 from jaxhighway.seeding import reset_from_highway_seed
 from jaxhighway.types import EnvState, Vehicles
@@ -15,6 +15,7 @@ __all__ = [
     "HighwayEnv",
     "Vehicles",
     "make",
+    "multi_agent_config",
     "reset_from_highway_seed",
     "__version__",
 ]

@@ -228,6 +228,20 @@ class EnvParams:
     mobil: MOBILParams
 
 
+def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int = 10) -> dict:
+    """highway-env config of K controlled vehicles with MultiAgentAction of
+    DiscreteMetaAction and MultiAgentObservation of Kinematics (defaults: the 3 + 10 setup)."""
+    return {
+        "controlled_vehicles": controlled_vehicles,
+        "vehicles_count": vehicles_count,
+        "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+        "observation": {
+            "type": "MultiAgentObservation",
+            "observation_config": {"type": "Kinematics"},
+        },
+    }
+
+
 def near_split(x: int, num_bins: int) -> list[int]:
     """Split `x` into `num_bins` near-equal bins, larger bins first.
 

@@ -17,17 +17,10 @@ import jax
 
 jax.config.update("jax_enable_x64", True)
 
+from jaxhighway import multi_agent_config  # noqa: E402
 from parity.lockstep import run_episode  # noqa: E402
 
-MULTI_AGENT = {
-    "controlled_vehicles": 3,
-    "vehicles_count": 10,
-    "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
-    "observation": {
-        "type": "MultiAgentObservation",
-        "observation_config": {"type": "Kinematics"},
-    },
-}
+MULTI_AGENT = multi_agent_config(3, 10)
 SUITE = {
     "highway-v0": ("highway-v0", {}),
     "highway-fast-v0": ("highway-fast-v0", {}),

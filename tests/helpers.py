@@ -21,15 +21,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+import jaxhighway
+
 LANE = ("0", "1")  # highway-env's single road segment
 
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
-MULTI_AGENT = {
-    "controlled_vehicles": 3,
-    "vehicles_count": 10,
-    "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
-    "observation": {"type": "MultiAgentObservation", "observation_config": {"type": "Kinematics"}},
-}
+MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
 
 
 # --------------------------------------------------------------------------- precision

@@ -590,12 +590,7 @@ def test_kinematics_observation(name):
 
 
 def test_multi_agent_observation():
-    cfg = {
-        "controlled_vehicles": 2, "vehicles_count": 8,
-        "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
-        "observation": {"type": "MultiAgentObservation",
-                        "observation_config": {"type": "Kinematics"}},
-    }  # fmt: skip
+    cfg = jaxhighway.multi_agent_config(2, 8)
     hw = H.make_hw("highway-v0", cfg)
     u = hw.unwrapped
     env, params, _ = from_highway_env(hw)

@@ -21,15 +21,7 @@ import jaxhighway
 from jaxhighway.env import HighwayEnv
 from parity import from_highway_env
 
-MULTI_AGENT = {
-    "controlled_vehicles": 3,
-    "vehicles_count": 10,
-    "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
-    "observation": {
-        "type": "MultiAgentObservation",
-        "observation_config": {"type": "Kinematics"},
-    },
-}
+MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
 CONFIGS = {
     "highway-v0": ("highway-v0", {}),
     "highway-fast-v0": ("highway-fast-v0", {}),
