@@ -1,6 +1,7 @@
 """`python -m parity`: lock-step parity of jaxhighway against highway-env on configs x seeds.
 
-Runs in float64. Prints a table and writes it as JSON and Markdown. Examples:
+Runs in float64 (or float32 with --float32, to see where float32 first departs from
+highway-env). Prints a table and writes it as JSON and Markdown. Examples:
 
     python -m parity --seeds 20
     python -m parity --suite highway-v0 multi-agent --seeds 200 --out parity/results
@@ -15,12 +16,20 @@ import time
 
 import jax
 
-jax.config.update("jax_enable_x64", True)
+# Decided before any array exists: jax_enable_x64 cannot change afterwards.
+jax.config.update("jax_enable_x64", "--float32" not in sys.argv[1:])
 
 from jaxhighway import multi_agent_config  # noqa: E402
 from parity.lockstep import run_episode  # noqa: E402
 
 MULTI_AGENT = multi_agent_config(3, 10)
+FLOAT32 = "--float32" in sys.argv[1:]
+# float32 per-step tolerances of the reference note (section 12.7); float64 ones by default.
+TOLERANCES = (
+    {"atol_position": 5e-3, "atol_obs": 1e-4, "atol_reward": 1e-5}
+    if FLOAT32
+    else {"atol_position": 1e-6, "atol_obs": 1e-6, "atol_reward": 1e-9}
+)
 SUITE = {
     "highway-v0": ("highway-v0", {}),
     "highway-fast-v0": ("highway-fast-v0", {}),
@@ -40,7 +49,9 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
     results = []
     start = time.time()
     for i, seed in enumerate(range(seed0, seed0 + seeds)):
-        results.append(run_episode(env_id, config, seed, policy, until_truncated=until_truncated))
+        results.append(
+            run_episode(env_id, config, seed, policy, until_truncated=until_truncated, **TOLERANCES)
+        )
         r = results[-1]
         status = "ok" if r.first_divergence is None else f"DIVERGED at step {r.first_divergence}"
         if r.first_over_tolerance is not None:
@@ -52,6 +63,7 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
     diverged = [r for r in results if r.first_divergence is not None]
     row = {
         "config": name,
+        "dtype": str(jax.dtypes.canonicalize_dtype(float)),
         "env_id": env_id,
         "policy": policy,
         "seeds": seeds,
@@ -72,7 +84,7 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
 def to_markdown(rows):
     head = (
         "| config | policy | seeds | steps | crashes | max pos err [m] | max speed err | "
-        "max heading err | max obs err | max reward err | seeds > 1e-6 m | "
+        "max heading err | max obs err | max reward err | seeds over pos tol | "
         "discrete divergences | first divergence |"
     )
     lines = [head, "|" + "---|" * 13]
@@ -114,6 +126,9 @@ def main(argv=None):
         help="keep stepping after the ego crashes, up to the time limit",
     )
     p.add_argument("--out", default="parity/results", help="directory for JSON and Markdown")
+    p.add_argument(
+        "--float32", action="store_true", help="run jaxhighway in float32 (default float64)"
+    )
     args = p.parse_args(argv)
     configs = [(n, *SUITE[n]) for n in args.suite]
     if args.config:
