@@ -26,7 +26,7 @@ MULTI_AGENT = multi_agent_config(3, 10)
 FLOAT32 = "--float32" in sys.argv[1:]
 # float32 per-step tolerances of the reference note (section 12.7); float64 ones by default.
 TOLERANCES = (
-    {"atol_position": 5e-3, "atol_obs": 1e-4, "atol_reward": 1e-5}
+    {"atol_position": 5e-3, "atol_obs": 1e-4, "atol_reward": 1e-5, "obs_reward_stop": False}
     if FLOAT32
     else {"atol_position": 1e-6, "atol_obs": 1e-6, "atol_reward": 1e-9}
 )
@@ -84,7 +84,7 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
 def to_markdown(rows):
     head = (
         "| config | policy | seeds | steps | crashes | max pos err [m] | max speed err | "
-        "max heading err | max obs err | max reward err | seeds over pos tol | "
+        "max heading err | max obs err | max reward err | seeds over tol | "
         "discrete divergences | first divergence |"
     )
     lines = [head, "|" + "---|" * 13]

@@ -76,6 +76,7 @@ def run_episode(
     atol_obs: float = 1e-6,
     atol_reward: float = 1e-9,
     until_truncated: bool = False,
+    obs_reward_stop: bool = True,
 ) -> EpisodeResult:
     """Reset highway-env with `seed`, mirror it in jaxhighway, and step both to the end.
 
@@ -84,7 +85,9 @@ def run_episode(
     and terminated/truncated. A position/heading/speed error above tolerance is recorded
     and the run goes on; it stops at the first discrete divergence, or at the end of
     highway-env's episode (with `until_truncated`, it keeps stepping after a crash until
-    the time limit, as highway-env allows).
+    the time limit, as highway-env allows). With `obs_reward_stop=False` (float32 runs),
+    observation and reward errors above tolerance count as drift, like positions, and
+    only discrete events stop the run.
     """
     import gymnasium as gym
     import highway_env  # noqa: F401  (registers the envs)
@@ -113,10 +116,11 @@ def run_episode(
         terminated0 = bool(np.asarray(terminated).reshape(-1)[0])
         truncated0 = bool(np.asarray(truncated).reshape(-1)[0])
         errors.update(obs=obs_err, reward=abs(reward0 - float(reward_h)))
+        drift = mismatches if obs_reward_stop else over
         if obs_err > atol_obs:
-            mismatches.append(f"step {t}, obs: max error {obs_err:.3g}")
+            drift.append(f"step {t}, obs: max error {obs_err:.3g}")
         if errors["reward"] > atol_reward:
-            mismatches.append(f"step {t}, reward: {reward0} vs {float(reward_h)}")
+            drift.append(f"step {t}, reward: {reward0} vs {float(reward_h)}")
         if terminated0 != terminated_h or truncated0 != truncated_h:
             mismatches.append(
                 f"step {t}, terminated/truncated: {terminated0}/{truncated0} vs "
