@@ -490,3 +490,12 @@ def test_shared_functions_were_traced_once():
     for key, b in H.BUNDLES.items():
         for fn in b.counted:
             assert fn.traces <= 1, f"{key}: a shared function was traced {fn.traces} times"
+
+
+def test_state_validates_after_reset_and_step():
+    env, params = jaxhighway.make("highway-v0", jaxhighway.multi_agent_config(3, 10))
+    _, state = env.reset(jax.random.key(0), params)
+    state.vehicles.validate()
+    _, state, *_ = env.step(jax.random.key(1), state, jnp.array([0, 3, 2]), params)
+    state.vehicles.validate()
+    assert state.vehicles.speed.shape == (env.env_config.num_vehicles,)
