@@ -2,8 +2,8 @@
 
 - highway-env set-up and writing arbitrary states into its vehicles;
 - comparisons whose failure messages name the case, the field and both values;
-- thin adapters around jaxhighway kernels whose signatures are being changed
-  (neighbours, collisions, MOBIL), so that only this file needs updating when they do.
+- thin adapters that call jaxhighway kernels with plain slot arrays
+  (neighbours, collisions, MOBIL, one `road.act()`).
 
 x64: `jax.enable_x64(True)` is a context manager in jax 0.10 (`jax.experimental.enable_x64`
 no longer exists). Inside it, dtype canonicalisation gives float64, `jaxhighway.utils.
@@ -224,17 +224,12 @@ def hw_is_robust(fn: Callable, args: list, perturb: Callable, eps: float = 1e-9)
 
 
 # --------------------------------------------------------------------------- adapters
-# Kernels whose signatures may change while they are optimised: call them only from here.
+# jaxhighway kernels called with plain slot arrays, as the highway-env comparisons need.
 def jh_neighbours(position, lane, lanes_count: int):
     """(front, rear) slots of every vehicle on query lanes `lane` (valid lane ids), -1
-    for none. Supports both the plain (position, lane) kernel and the sorted-index one."""
-    import inspect
-
+    for none."""
     from jaxhighway import neighbours as nb
 
-    params = list(inspect.signature(nb.neighbour_vehicles).parameters)
-    if params[0] == "position":
-        return nb.neighbour_vehicles(position, lane)
     order = nb.initial_order(position[:, 0])
     return nb.neighbour_vehicles(nb.neighbour_index(position, order, lanes_count), lane)
 
@@ -250,38 +245,25 @@ def jh_polygons_intersecting(a, b, displacement_a, displacement_b):
     """(intersecting, will_intersect, translation) of rectangles a, b (..., 4, 2)."""
     from jaxhighway.collisions import polygons_intersecting
 
-    out = polygons_intersecting(a, b, displacement_a, displacement_b)
-    return out[0], out[1], out[2]
+    return polygons_intersecting(a, b, displacement_a, displacement_b)
 
 
 def jh_mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params):
     """MOBIL decision of every vehicle for its candidate lane given its neighbours'
-    slots (-1: none). Supports the kernel's successive signatures."""
-    import inspect
-
+    slots (-1: none)."""
     from jaxhighway import idm
     from jaxhighway import mobil as mb
 
-    first = list(inspect.signature(mb.mobil).parameters)[0]
-    if first == "vehicles":
-        return mb.mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params)
     table = idm.idm_table(vehicles, params)
     self_free = idm.free_road_term(table[:, idm.RATIO], vehicles.delta, params)
-    if first == "table":
-        return mb.mobil(
-            table, self_free, vehicles.delta, (cand_front, cand_rear), (old_front, old_rear),
-            params,
-        )  # fmt: skip
-    if first == "me":
 
-        def rows(slots):
-            return idm.rows(table, slots), slots >= 0
+    def rows(slots):
+        return idm.rows(table, slots), slots >= 0
 
-        return mb.mobil(
-            table, self_free, vehicles.delta, (rows(cand_front), rows(cand_rear)),
-            (rows(old_front), rows(old_rear)), params,
-        )  # fmt: skip
-    raise NotImplementedError(f"tests/helpers.py: unknown mobil signature {first!r}...")
+    return mb.mobil(
+        table, self_free, vehicles.delta, (rows(cand_front), rows(cand_rear)),
+        (rows(old_front), rows(old_rear)), params,
+    )  # fmt: skip
 
 
 def jh_pair_acceleration(vehicles, decider, ego, front, params):
@@ -289,8 +271,6 @@ def jh_pair_acceleration(vehicles, decider, ego, front, params):
     slot `front` (-1: no ego -> 0, no front -> free road)."""
     from jaxhighway import idm
 
-    if hasattr(idm, "pair_acceleration"):
-        return idm.pair_acceleration(vehicles, decider, ego, front, params)
     table = idm.idm_table(vehicles, params)
     ego_rows, front_rows = idm.rows(table, ego), idm.rows(table, front)
     free = idm.free_road_term(ego_rows[..., idm.RATIO], vehicles.delta[decider], params)
@@ -299,24 +279,15 @@ def jh_pair_acceleration(vehicles, decider, ego, front, params):
 
 def jh_idm_act(vehicles, params, lanes_count: int):
     """(vehicles with new targets/timers, steering, acceleration) of the traffic for one
-    frame. If the kernel no longer returns the steering, it is the lane controller's
-    command towards the new target, as in `IDMVehicle.act`."""
-    import inspect
-
+    frame; the steering is the lane controller's command towards the new target, as in
+    `IDMVehicle.act`."""
     from jaxhighway import mobil as mb
+    from jaxhighway import neighbours as nb
     from jaxhighway.controller import steering_control
 
-    if "index" not in inspect.signature(mb.idm_act).parameters:
-        out = mb.idm_act(vehicles, params, lanes_count)
-    else:
-        from jaxhighway import neighbours as nb
-
-        order = nb.initial_order(vehicles.position[:, 0])
-        index = nb.neighbour_index(vehicles.position, order, lanes_count)
-        out = mb.idm_act(vehicles, index, params, lanes_count)
-    if len(out) == 3:
-        return out
-    new, acc = out
+    order = nb.initial_order(vehicles.position[:, 0])
+    index = nb.neighbour_index(vehicles.position, order, lanes_count)
+    new, acc = mb.idm_act(vehicles, index, params, lanes_count)
     steering = steering_control(new.position, new.heading, new.speed, new.target_lane_index)
     return new, steering, acc
 
