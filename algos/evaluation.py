@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import serialization
 
+import jaxhighway
 from algos.ippo import Config, make_env, make_network
 
 POLICIES = ("greedy", "random", "idle")
@@ -98,7 +99,9 @@ def evaluate_policies(
         {"greedy": {...}, "random": {...}, "idle": {...}}: each holds the scalar metrics
         (greedy: mean over seeds, plus "per_seed" lists) and per-agent lists.
     """
-    evaluate = jax.jit(make_evaluate(config, num_episodes))
+    evaluate = jax.jit(
+        make_evaluate(config, num_episodes), compiler_options=jaxhighway.compiler_options()
+    )
     key = jax.random.key(seed)
     num_seeds = jax.tree.leaves(network_params)[0].shape[0]
     seed_params = [jax.tree.map(lambda x, i=i: x[i], network_params) for i in range(num_seeds)]

@@ -479,7 +479,8 @@ def make_train(config: Config) -> Callable[[jax.Array], dict]:
 def main():
     config = tyro.cli(Config)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
-    out = jax.block_until_ready(jax.jit(jax.vmap(make_train(config)))(keys))
+    train = jax.jit(jax.vmap(make_train(config)), compiler_options=jaxhighway.compiler_options())
+    out = jax.block_until_ready(train(keys))
     metrics = jax.tree.map(lambda x: np.asarray(x)[:, -1], out["metrics"])
     for name, value in metrics.items():
         print(f"{name:>16}: {np.array2string(value, precision=4)}")

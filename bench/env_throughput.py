@@ -225,7 +225,11 @@ def bench_jaxhighway(
     rollout = build_rollout(env, num_envs, num_steps)
 
     t0 = time.perf_counter()
-    compiled = jax.jit(rollout, donate_argnums=0).lower(carry, params).compile()
+    compiled = (
+        jax.jit(rollout, donate_argnums=0, compiler_options=jaxhighway.compiler_options())
+        .lower(carry, params)
+        .compile()
+    )
     compile_s = time.perf_counter() - t0
 
     first_run_s = []

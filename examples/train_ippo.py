@@ -22,6 +22,7 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import jaxhighway  # noqa: E402
 from algos import evaluation, ippo  # noqa: E402
 
 
@@ -88,7 +89,9 @@ def main():
     t0 = time.perf_counter()
     runner_state = jax.block_until_ready(jax.jit(jax.vmap(fns.init))(keys))
     run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.update_step, rs, None, chunk))
-    run_chunk = jax.jit(run_chunk, donate_argnums=0).lower(runner_state).compile()
+    options = jaxhighway.compiler_options()
+    run_chunk = jax.jit(run_chunk, donate_argnums=0, compiler_options=options)
+    run_chunk = run_chunk.lower(runner_state).compile()
     compile_time = time.perf_counter() - t0
     print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 

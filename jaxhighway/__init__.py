@@ -5,6 +5,7 @@ from jaxhighway.params import EnvConfig, EnvParams, multi_agent_config
 from jaxhighway.registration import make
 from jaxhighway.seeding import reset_from_highway_seed
 from jaxhighway.types import EnvState, Vehicles
+from jaxhighway.utils import compiler_options
 
 __version__ = "0.1.0"
 
@@ -14,6 +15,7 @@ __all__ = [
     "EnvState",
     "HighwayEnv",
     "Vehicles",
+    "compiler_options",
     "make",
     "multi_agent_config",
     "reset_from_highway_seed",

@@ -2,7 +2,6 @@
 Port of highway_env/envs/common/abstract.py::AbstractEnv.step/_simulate and
 highway_env/envs/highway_env.py::HighwayEnv (highway-env 1.12.1)."""
 
-import functools
 from typing import Any
 
 import jax
@@ -23,7 +22,7 @@ from jaxhighway.rewards import combine_rewards, reward_components
 from jaxhighway.road import is_on_road
 from jaxhighway.scenario import spawn_vehicles
 from jaxhighway.types import EnvState, Vehicles
-from jaxhighway.utils import float_dtype
+from jaxhighway.utils import compiler_options, float_dtype
 
 
 class HighwayEnv:
@@ -58,6 +57,12 @@ class HighwayEnv:
         # `collisions.handle_collisions`).
         self.collision_window = 8
         self.max_collision_pairs = 16
+        options = compiler_options()
+        self._reset = jax.jit(self.reset_env, compiler_options=options)
+        self._step = jax.jit(self.step_auto_reset, compiler_options=options)
+        self._checked_step = jax.jit(
+            checkify.checkify(self.step_auto_reset), compiler_options=options
+        )
 
     def _key(self):
         return (self.env_config, self.checked, self.collision_window, self.max_collision_pairs)
@@ -189,28 +194,20 @@ class HighwayEnv:
         return obs, state, reward, terminated, truncated, info
 
     # ------------------------------------------------------------------ jitted API
-    @functools.partial(jax.jit, static_argnames=("self",))
     def reset(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
-        """Sample a new episode."""
-        return self.reset_env(key, params)
+        """Sample a new episode (jitted)."""
+        return self._reset(key, params)
 
     def step(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs."""
+        """One env step with auto-reset (jitted); `info["final_observation"]` is the
+        pre-reset obs."""
         if self.checked:
             err, out = self._checked_step(key, state, action, params)
             err.throw()
             return out
         return self._step(key, state, action, params)
-
-    @functools.partial(jax.jit, static_argnames=("self",))
-    def _step(self, key, state, action, params):
-        return self.step_auto_reset(key, state, action, params)
-
-    @functools.partial(jax.jit, static_argnames=("self",))
-    def _checked_step(self, key, state, action, params):
-        return checkify.checkify(self.step_auto_reset)(key, state, action, params)
 
     def step_auto_reset(
         self, key: Array, state: EnvState, action: Array, params: EnvParams

@@ -10,6 +10,19 @@ def float_dtype() -> jnp.dtype:
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
+def compiler_options() -> dict[str, bool] | None:
+    """XLA options for jitting code that steps jaxhighway envs (pass to `jax.jit`).
+
+    On CPU, XLA's newer fusion emitters make the simulator's many small per-frame kernels
+    ~40% slower for highway-v0 (measured 2,890 -> 4,100 env-steps/s at 1024 envs on 2
+    cores); turning them off is numerically neutral. None on other backends. Call it
+    after choosing the platform: it initialises the default backend.
+    """
+    if jax.default_backend() == "cpu":
+        return {"xla_cpu_use_fusion_emitters": False}
+    return None
+
+
 def lmap(v: Array, x: tuple, y: tuple) -> Array:
     """Linear map of `v` from range `x` to range `y`, in highway-env's operation order.
 
