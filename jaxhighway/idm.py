@@ -27,37 +27,6 @@ def desired_gap(
     return idm.distance_wanted + speed * idm.time_wanted + speed * dv / (2 * jnp.sqrt(ab))
 
 
-def idm_acceleration(
-    delta: Array,
-    ego_speed: Array,
-    ego_target_speed: Array,
-    ego_x: Array,
-    ego_velocity: Array,
-    ego_direction: Array,
-    has_front: Array,
-    front_x: Array,
-    front_velocity: Array,
-    params: EnvParams,
-) -> Array:
-    """IDM acceleration [m/s2] of an ego behind an optional front vehicle (unclipped).
-
-    The exponent `delta` and the constants are those of the deciding IDM vehicle, which
-    may differ from the ego (as in MOBIL). All arrays share one shape (...,), with a
-    trailing 2 for velocity and direction.
-
-    Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
-    """
-    idm = params.idm
-    target = jnp.clip(ego_target_speed, 0, params.speed_limit)
-    acc = idm.comfort_acc_max * (
-        1 - jnp.power(jnp.maximum(ego_speed, 0) / jnp.abs(not_zero(target)), delta)
-    )
-    d = front_x - ego_x
-    gap = desired_gap(ego_speed, ego_velocity, ego_direction, front_velocity, idm)
-    interaction = idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
-    return jnp.where(has_front, acc - interaction, acc)
-
-
 # Columns of the per-vehicle table that IDM reads about egos and front vehicles.
 X, SPEED, RATIO, VX, VY, COS, SIN = range(7)
 

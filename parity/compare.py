@@ -25,10 +25,3 @@ def compare_vehicles(
         for slot in np.nonzero(a != b)[0][:3]:
             mismatches.append(f"step {step}, slot {slot}, {field}: {a[slot]} vs {b[slot]}")
     return errors, over, mismatches
-
-
-def assert_same_state(step: int, ours: Vehicles, ref: Vehicles, atol: float = 1e-6) -> None:
-    """Raise AssertionError naming step, slot, field and both values on any difference."""
-    _, over, mismatches = compare_vehicles(step, ours, ref, atol)
-    if over or mismatches:
-        raise AssertionError("; ".join(over + mismatches))

@@ -18,6 +18,7 @@ from jaxhighway import controller as jctrl
 from jaxhighway import idm as jidm
 from jaxhighway import road as jroad
 from jaxhighway import utils as ju
+from jaxhighway.types import Vehicles
 from parity.state_translate import vehicles_from_highway_env
 
 pytestmark = pytest.mark.usefixtures("x64")
@@ -196,18 +197,28 @@ def test_idm_acceleration_and_desired_gap():
 
     @jax.jit
     def f(c):
-        direction = jnp.stack([jnp.cos(c["h"]), jnp.sin(c["h"])], -1)
-        velocity = c["v"][:, None] * direction
-        f_velocity = c["fv"][:, None] * jnp.stack([jnp.cos(c["fh"]), jnp.sin(c["fh"])], -1)
-        fx = c["x"] + c["d"]
+        # The simulator's own path: IDM rows of egos and fronts, then the shared terms.
+        n = c["v"].shape[0]
+        x = jnp.concatenate([c["x"], c["x"] + c["d"]])
+        vehicles = Vehicles(
+            position=jnp.stack([x, jnp.zeros_like(x)], -1),
+            heading=jnp.concatenate([c["h"], c["fh"]]),
+            speed=jnp.concatenate([c["v"], c["fv"]]),
+            target_speed=jnp.concatenate([c["target"], c["fv"]]),
+            **{k: jnp.zeros(2 * n, t) for k, t in _UNUSED_FIELDS.items()},
+            impact=jnp.zeros((2 * n, 2)),
+        )
+        table = jidm.idm_table(vehicles, params)
+        ego, front = table[:n], table[n:]
+        free = jidm.free_road_term(ego[:, jidm.RATIO], c["delta"], params)
 
         def acc(has_front):
-            return jidm.idm_acceleration(
-                c["delta"], c["v"], c["target"], c["x"], velocity, direction,
-                jnp.full(c["v"].shape, has_front), fx, f_velocity, params,
-            )  # fmt: skip
+            return jidm.acceleration(free, ego, front, True, has_front, params)
 
-        gap = jidm.desired_gap(c["v"], velocity, direction, f_velocity, params.idm)
+        gap = jidm.desired_gap(
+            c["v"], ego[:, jidm.VX : jidm.VY + 1], ego[:, jidm.COS : jidm.SIN + 1],
+            front[:, jidm.VX : jidm.VY + 1], params.idm,
+        )  # fmt: skip
         return {"acc": acc(True), "acc_free": acc(False), "gap": gap}
 
     # highway-env computes the front x as the float sum x + d too, so d is reproduced.
@@ -216,6 +227,13 @@ def test_idm_acceleration_and_desired_gap():
     got = f(c_jax)
     for name in want:
         H.assert_close(f"IDM {name}", got[name], want[name], inputs=c)
+
+
+_UNUSED_FIELDS = {
+    "lane_index": jnp.int32, "target_lane_index": jnp.int32, "speed_index": jnp.int32,
+    "timer": float, "delta": float, "crashed": bool, "has_impact": bool,
+    "check_collisions": bool, "is_controlled": bool,
+}  # fmt: skip
 
 
 def test_idm_pair_acceleration_slots():
