@@ -19,7 +19,6 @@ from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
-from jaxhighway.road import is_on_road
 from jaxhighway.scenario import spawn_vehicles
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import compiler_options, float_dtype
@@ -166,9 +165,7 @@ class HighwayEnv:
         obs = self.observe(state)
         components = reward_components(vehicles, self.controlled, params, c.lanes_count)
         reward = combine_rewards(components, params)
-        on_road = is_on_road(
-            vehicles.position[self.controlled], vehicles.lane_index[self.controlled]
-        )
+        on_road = components["on_road_reward"] > 0
         crashed = vehicles.crashed[self.controlled]
         terminated = crashed | (params.offroad_terminal & ~on_road)
         time_up = time >= params.duration
