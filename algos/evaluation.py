@@ -1,7 +1,13 @@
-"""Evaluation of IPPO policies against random and idle baselines, and checkpoint I/O.
+"""Evaluation of trained policies (IPPO, DQN/IDQN) against random and idle baselines, and
+checkpoint I/O.
 
 Every policy runs the same episodes (same reset keys) without auto-reset, to its end;
-checkpoints are `config.json` plus `checkpoint.msgpack` (flax serialization).
+checkpoints are `config.json` (the algorithm's name under "algo", plus its config fields)
+and `checkpoint.msgpack` (flax serialization).
+
+An algorithm module (`algos.ippo`, `algos.dqn`) provides `NAME`, a frozen dataclass
+`Config` (with `resolved_env_id` and `num_agents`), `env_config`, `make_env`,
+`make_network` and `greedy_action(network, params, obs)`.
 """
 
 import dataclasses
@@ -16,11 +22,39 @@ import numpy as np
 from flax import serialization
 
 import jaxhighway
-from algos.ippo import Config, make_env, make_network
+from algos import dqn, ippo
+
+ALGOS = {ippo.NAME: ippo, dqn.NAME: dqn}
 
 POLICIES = ("greedy", "random", "idle")
 IDLE_ACTION = 1  # DiscreteMetaAction IDLE
 EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
+Config = ippo.Config | dqn.Config
+
+
+def algo_of(config: Config):
+    """The algorithm module whose `Config` `config` is."""
+    for module in ALGOS.values():
+        if isinstance(config, module.Config):
+            return module
+    raise TypeError(f"not an algorithm config: {type(config).__name__}")
+
+
+def make_policy(config: Config) -> Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]:
+    """`act(network_params, obs, key, policy_id) -> actions` for obs
+    (..., obs_vehicles, num_features); `policy_id` indexes `POLICIES` (0 greedy, 1 uniform
+    random, 2 always IDLE) and may be traced."""
+    algo = algo_of(config)
+    env, _ = algo.make_env(config)
+    network = algo.make_network(config, env.num_actions)
+
+    def act(network_params, obs, key, policy_id):
+        greedy = algo.greedy_action(network, network_params, obs)
+        random = jax.random.randint(key, greedy.shape, 0, env.num_actions, jnp.int32)
+        idle = jnp.full(greedy.shape, IDLE_ACTION, jnp.int32)
+        return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
+
+    return act
 
 
 def make_evaluate(
@@ -30,25 +64,18 @@ def make_evaluate(
     episodes, each reset from `split(key, num_episodes)` (same key => same initial states
     for every policy) and run to its end without auto-reset.
 
-    `policy_id` indexes `POLICIES`: 0 greedy (argmax of the actor), 1 uniform random,
-    2 always IDLE. It is a traced int, so one compilation serves all three.
+    `policy_id` indexes `POLICIES`: 0 greedy (argmax of the actor or of Q), 1 uniform
+    random, 2 always IDLE. It is a traced int, so one compilation serves all three.
 
     Metrics: "return" (mean per-agent return), "crash_rate" (fraction of agent-episodes
     with a crash), "speed" (mean over the steps agents were alive) [m/s],
     "episode_length" [steps], and "return_per_agent", "crash_rate_per_agent"
     (num_agents,).
     """
-    env, env_params = make_env(config)
-    network = make_network(config, env.num_actions)
+    env, env_params = algo_of(config).make_env(config)
+    act = make_policy(config)
     num_agents = env.num_agents
     max_steps = int(np.ceil(float(env_params.duration) * env.env_config.policy_frequency))
-
-    def act(network_params, obs, key, policy_id):
-        pi, _ = network.apply(network_params, obs)
-        greedy = jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
-        random = jax.random.randint(key, obs.shape[:2], 0, env.num_actions, jnp.int32)
-        idle = jnp.full(obs.shape[:2], IDLE_ACTION, jnp.int32)
-        return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
 
     def evaluate(network_params, key, policy_id):
         key_reset, key_act = jax.random.split(key)
@@ -137,20 +164,26 @@ def save_checkpoint(run_dir: str | Path, config: Config, network_params: Any) ->
     `network_params` may carry a leading seed axis (num_seeds)."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    (run_dir / "config.json").write_text(json.dumps(dataclasses.asdict(config), indent=2))
+    fields = {"algo": algo_of(config).NAME, **dataclasses.asdict(config)}
+    (run_dir / "config.json").write_text(json.dumps(fields, indent=2))
     path = run_dir / "checkpoint.msgpack"
     path.write_bytes(serialization.to_bytes(jax.device_get(network_params)))
     return path
 
 
 def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
-    """Inverse of `save_checkpoint`: (config, network params with a leading seed axis)."""
+    """Inverse of `save_checkpoint`: (config, network params with a leading seed axis).
+    A config.json without "algo" is an IPPO run (written before DQN existed)."""
     run_dir = Path(run_dir)
     fields = json.loads((run_dir / "config.json").read_text())
+    name = fields.pop("algo", ippo.NAME)
+    if name not in ALGOS:
+        raise ValueError(f"{run_dir}/config.json: unknown algo {name!r}; allowed: {list(ALGOS)}")
+    algo = ALGOS[name]
     fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
-    config = Config(**fields)
-    env, _ = make_env(config)
-    network = make_network(config, env.num_actions)
+    config = algo.Config(**fields)
+    env, _ = algo.make_env(config)
+    network = algo.make_network(config, env.num_actions)
     obs = jnp.zeros((1, *env.observation_shape[1:]))
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     template = jax.vmap(lambda k: network.init(k, obs))(keys)

@@ -37,6 +37,8 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 
+NAME = "ippo"
+
 
 @dataclasses.dataclass(frozen=True)
 class Config:
@@ -94,6 +96,14 @@ class Config:
     """Hidden layer widths of the actor and of the critic MLPs."""
     activation: Literal["tanh", "relu"] = "tanh"
     """Hidden activation."""
+
+    @property
+    def resolved_env_id(self) -> str:
+        return self.env_id
+
+    @property
+    def num_agents(self) -> int:
+        return self.controlled_vehicles
 
 
 def env_config(config: Config) -> dict[str, Any]:
@@ -157,6 +167,12 @@ class ActorCritic(nn.Module):
 
 def make_network(config: Config, num_actions: int) -> ActorCritic:
     return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation)
+
+
+def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Array:
+    """Most likely action of the actor: (..., obs_vehicles, num_features) -> (...) int32."""
+    pi, _ = network.apply(params, obs)
+    return jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
 
 
 class Transition(NamedTuple):

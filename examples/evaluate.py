@@ -1,4 +1,5 @@
-"""Reload an IPPO checkpoint written by examples/train_ippo.py and evaluate it.
+"""Reload a checkpoint written by examples/train_ippo.py or examples/train_dqn.py and
+evaluate it.
 
 Default mode: jaxhighway, greedy policy of every saved seed plus the random and idle
 baselines on the same `--episodes` episodes (about 30 s on a 2-core CPU, mostly compile).
@@ -18,12 +19,11 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from algos import evaluation, ippo  # noqa: E402
+from algos import evaluation  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,14 +33,14 @@ class Args:
     episodes: int | None = None
     """Episodes per policy (default: 512, or 16 with --highway-env)."""
     seed: int = 10_000
-    """Seed of the evaluation episodes (train_ippo.py's eval uses 10000 too)."""
+    """Seed of the evaluation episodes (the training scripts' eval uses 10000 too)."""
     highway_env: bool = False
     """Run the episodes in highway-env itself (needs the `test` extra) instead of jaxhighway."""
     seed_index: int = 0
     """With --highway-env: which training seed's policy to run."""
 
 
-def evaluate_in_highway_env(config: ippo.Config, params, episodes: int, seed: int) -> dict:
+def evaluate_in_highway_env(config: evaluation.Config, params, episodes: int, seed: int) -> dict:
     """Greedy/random/idle episodes in highway-env; per-agent metrics as in
     `evaluation.make_evaluate`.
 
@@ -56,22 +56,17 @@ def evaluate_in_highway_env(config: ippo.Config, params, episodes: int, seed: in
 
     if config.multi_agent_termination != "agent_0":
         raise ValueError("highway-env ends episodes on agent 0 only; retrain with agent_0")
-    env, env_params = ippo.make_env(config)
-    network = ippo.make_network(config, env.num_actions)
-    hw_config = ippo.env_config(config)
+    algo = evaluation.algo_of(config)
+    env, env_params = algo.make_env(config)
+    act_fn = evaluation.make_policy(config)
+    hw_config = algo.env_config(config)
     del hw_config["multi_agent_termination"]  # jaxhighway-only key
     lanes_count = env.env_config.lanes_count
 
     @jax.jit
     def act(state, policy_id, key):
         obs = env.observe(state)
-        pi, _ = network.apply(params, obs)
-        greedy = jnp.argmax(pi.logits, -1)
-        random = jax.random.randint(key, greedy.shape, 0, env.num_actions)
-        action = jnp.select(
-            [policy_id == 0, policy_id == 1], [greedy, random], evaluation.IDLE_ACTION
-        )
-        return obs, action
+        return obs, act_fn(params, obs, key, policy_id)
 
     @jax.jit
     def agent_rewards(state):
@@ -80,7 +75,7 @@ def evaluate_in_highway_env(config: ippo.Config, params, episodes: int, seed: in
 
     results = {}
     for policy_id, policy in enumerate(evaluation.POLICIES):
-        hw = gym.make(config.env_id, config=hw_config)
+        hw = gym.make(config.resolved_env_id, config=hw_config)
         key = jax.random.key(seed)
         rets, crashes, speeds, lengths, obs_diff = [], [], [], [], 0.0
         for ep in range(episodes):

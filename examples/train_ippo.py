@@ -12,7 +12,6 @@ summary.json (train timings, greedy eval and random/idle baselines on the same e
 
 import csv
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -23,7 +22,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
-from algos import evaluation, ippo  # noqa: E402
+from algos import evaluation, ippo, reporting  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,27 +38,6 @@ class Args(ippo.Config):
     """Evaluation episodes per policy (greedy and the random/idle baselines)."""
     eval_seed: int = 10_000
     """Seed of the evaluation episodes (shared by all policies)."""
-
-
-def plot_curve(path: Path, history: dict[str, np.ndarray], results: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    panels = [("episode_return", "mean per-agent return"), ("crash_rate", "per-agent crash rate"),
-              ("speed", "mean speed [m/s]")]  # fmt: skip
-    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
-    for ax, (key, title) in zip(axes, panels, strict=True):
-        for s, (x, y) in enumerate(zip(history["env_steps"], history[key], strict=True)):
-            ax.plot(x, y, label=f"train seed {s} (sampled actions)")
-        eval_key = {"episode_return": "return"}.get(key, key)
-        for (policy, r), style in zip(results.items(), ("-", "--", ":"), strict=True):
-            ax.axhline(r[eval_key], color="k", ls=style, lw=0.8, label=f"eval {policy}")
-        ax.set(title=title, xlabel="env steps")
-    axes[0].legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
 
 
 def chunk_summary(m: dict[str, np.ndarray]) -> dict[str, float]:
@@ -130,32 +108,20 @@ def main():
         config, network_params, args.eval_episodes, args.eval_seed
     )
     eval_time = time.perf_counter() - t0
-    plot_curve(run_dir / "learning_curve.png", history, results)
+    reporting.plot_curve(run_dir / "learning_curve.png", history, results)
     env_steps = num_updates * steps_per_update * config.num_seeds
-    summary = {
-        "train": {
-            "env_steps": env_steps,
-            "agent_steps": env_steps * config.controlled_vehicles,
-            "wall_time_s": round(train_time + compile_time, 2),
-            "compile_time_s": round(compile_time, 2),
-            "train_loop_s": round(train_time, 2),
-            "env_steps_per_s": round(env_steps / train_time, 1),
-            "num_updates": num_updates,
-            "num_seeds": config.num_seeds,
-        },
-        "eval": results["greedy"],
-        "baselines": {"random": results["random"], "idle": results["idle"]},
-        "eval_time_s": round(eval_time, 2),
-        "total_wall_time_s": round(time.perf_counter() - t_start, 2),
-        "config": dataclasses.asdict(config),
+    train = {
+        "env_steps": env_steps,
+        "agent_steps": env_steps * config.controlled_vehicles,
+        "wall_time_s": round(train_time + compile_time, 2),
+        "compile_time_s": round(compile_time, 2),
+        "train_loop_s": round(train_time, 2),
+        "env_steps_per_s": round(env_steps / train_time, 1),
+        "num_updates": num_updates,
+        "num_seeds": config.num_seeds,
     }
-    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
-    t = summary["train"]
-    print(f"\ntrain {train_time:.0f} s + compile {compile_time:.0f} s "
-          f"({t['env_steps_per_s']:,.0f} env-steps/s), eval {eval_time:.0f} s, "
-          f"total {summary['total_wall_time_s']:.0f} s")  # fmt: skip
-    print(f"greedy vs baselines, {args.eval_episodes} episodes, per-agent metrics:")
-    print(evaluation.format_table(results))
+    summary = reporting.write_summary(run_dir, config, train, results, eval_time, t_start)
+    reporting.print_final(summary, results, args.eval_episodes)
 
 
 if __name__ == "__main__":

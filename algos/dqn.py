@@ -1,0 +1,493 @@
+"""DQN, and independent DQN (IDQN) with parameters shared by all agents, for jaxhighway.
+
+Origin: PureJaxRL `purejaxrl/dqn.py` (the whole loop in `jit`, flashbax replay buffer) and
+CleanRL `dqn_jax.py` / Stable-Baselines3 `DQN` (hyperparameter names and defaults); Mnih et
+al. 2015 (DQN), van Hasselt et al. 2016 (Double DQN); IDQN after Tan 1993 / Tampuu et al.
+2017.
+
+Differences from PureJaxRL:
+- Each training seed has its own key all the way down (no constant key overwritten inside
+  `train`), so `jax.vmap(make_train(config))(split(key, n))` trains n different runs.
+- The buffer is flashbax's *item* buffer of explicit transitions `(obs, action, reward,
+  next_obs, terminated, valid)`, with `next_obs = info["final_observation"]`, the true next
+  observation before any auto-reset. Targets bootstrap through truncation (time limit, or
+  the episode ending because agent 0 crashed) and not through termination:
+  `y = r + gamma * (1 - terminated) * Q_target(next_obs, a*)`.
+- Multi-agent (IDQN): every controlled vehicle is an independent learner, and they share
+  one Q-network (parameter sharing), so an env step adds `num_envs * num_agents`
+  transitions. A transition of an agent that had already crashed earlier in the episode
+  (its vehicle lingers while the others drive on) has `valid = False`; it is stored (the
+  buffer needs fixed shapes) but weighted 0 in the loss and in every statistic.
+- `gradient_steps` updates per env step of the `num_envs` batch; the replay ratio
+  (gradient samples per stored transition) is `gradient_steps * batch_size /
+  (num_envs * num_agents)`.
+- Metrics are per-iteration sums (episodes, returns, crashes, ...), reduced on the host.
+"""
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any, Literal, NamedTuple
+
+import flashbax as fbx
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import tyro
+from flax.training.train_state import TrainState
+
+import jaxhighway
+from jaxhighway.params import resolve_config
+
+NAME = "dqn"
+
+
+@dataclasses.dataclass(frozen=True)
+class Config:
+    """DQN on highway-fast-v0 (single agent), or IDQN on the multi-agent highway."""
+
+    # ENV
+    env_id: Literal["highway-v0", "highway-fast-v0"] | None = None
+    """jaxhighway env id (None: highway-fast-v0, or highway-v0 with --multi-agent)."""
+    multi_agent: bool = False
+    """IDQN on the 3-controlled-vehicle setup (3 among 10 IDM vehicles, as train_ippo.py)."""
+    controlled_vehicles: int | None = None
+    """Controlled vehicles (agents) sharing the Q-network (None: 1, or 3 with --multi-agent)."""
+    vehicles_count: int | None = None
+    """Uncontrolled IDM/MOBIL vehicles (None: the env id's default, or 10 with
+    --multi-agent)."""
+    lanes_count: int | None = None
+    """Number of lanes (None: the env id's default)."""
+    duration: int | None = None
+    """Episode time limit [s] (None: the env id's default)."""
+    multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
+    """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
+
+    # RUN
+    seed: int = 0
+    """Base seed; seed i of `num_seeds` uses split(key(seed), num_seeds)[i]."""
+    num_seeds: int = 1
+    """Independent training runs, vmapped together."""
+
+    # DQN
+    num_envs: int = 32
+    """Parallel environments stepped together (each holds `controlled_vehicles` agents)."""
+    total_timesteps: int = 960_000
+    """Total env steps (summed over envs)."""
+    buffer_size: int = 200_000
+    """Replay buffer capacity [transitions] (agent transitions in IDQN)."""
+    learning_starts: int = 2_000
+    """Transitions in the buffer before the first gradient step."""
+    batch_size: int = 128
+    """Transitions per gradient step."""
+    gradient_steps: int = 1
+    """Gradient steps per batched env step (of `num_envs` envs)."""
+    lr: float = 5e-4
+    """Adam learning rate."""
+    gamma: float = 0.95
+    """Discount factor. With highway-env's 0.8 a crash costs little (the greedy policy
+    crashed in 45% of episodes after 640k steps, vs 11% with 0.95)."""
+    target_update_interval: int = 500
+    """Gradient steps between target-network updates."""
+    tau: float = 1.0
+    """Target update rate: 1.0 copies the online network (hard update), < 1 is Polyak."""
+    double_dqn: bool = True
+    """Double DQN targets: the online network picks a*, the target network values it."""
+    exploration_initial_eps: float = 1.0
+    """Initial epsilon of the epsilon-greedy policy."""
+    exploration_final_eps: float = 0.05
+    """Final epsilon."""
+    exploration_fraction: float = 0.3
+    """Fraction of training over which epsilon decays linearly."""
+    max_grad_norm: float = 10.0
+    """Global gradient-norm clip."""
+    hidden_sizes: tuple[int, ...] = (256, 256)
+    """Hidden layer widths of the Q-network."""
+
+    @property
+    def resolved_env_id(self) -> str:
+        if self.env_id is not None:
+            return self.env_id
+        return "highway-v0" if self.multi_agent else "highway-fast-v0"
+
+    @property
+    def num_agents(self) -> int:
+        if self.controlled_vehicles is not None:
+            return self.controlled_vehicles
+        return 3 if self.multi_agent else 1
+
+
+def env_config(config: Config) -> dict[str, Any]:
+    """The highway-env config dict of `config` (always multi-agent: obs and action have an
+    agent axis, of size 1 for single-agent DQN)."""
+    vehicles = config.vehicles_count
+    if vehicles is None:
+        default = resolve_config(config.resolved_env_id)["vehicles_count"]
+        vehicles = 10 if config.multi_agent else default
+    cfg: dict[str, Any] = {
+        **jaxhighway.multi_agent_config(config.num_agents, vehicles),
+        "multi_agent_termination": config.multi_agent_termination,
+    }
+    if config.lanes_count is not None:
+        cfg["lanes_count"] = config.lanes_count
+    if config.duration is not None:
+        cfg["duration"] = config.duration
+    return cfg
+
+
+def make_env(config: Config) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
+    """`jaxhighway.make` for `config`."""
+    return jaxhighway.make(config.resolved_env_id, config=env_config(config))
+
+
+class QNetwork(nn.Module):
+    """MLP on the flattened Kinematics observation -> one Q-value per action."""
+
+    action_dim: int
+    hidden_sizes: Sequence[int] = (256, 256)
+
+    @nn.compact
+    def __call__(self, x):
+        x = x.reshape((*x.shape[:-2], -1))
+        for width in self.hidden_sizes:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.action_dim)(x)
+
+
+def make_network(config: Config, num_actions: int) -> QNetwork:
+    return QNetwork(num_actions, tuple(config.hidden_sizes))
+
+
+def greedy_action(network: QNetwork, params: Any, obs: jax.Array) -> jax.Array:
+    """argmax_a Q(obs, a): (..., obs_vehicles, num_features) -> (...) int32."""
+    return jnp.argmax(network.apply(params, obs), axis=-1).astype(jnp.int32)
+
+
+class Transition(NamedTuple):
+    """One agent transition, as stored in the replay buffer."""
+
+    obs: jax.Array  # (obs_vehicles, num_features)
+    action: jax.Array  # () int32
+    reward: jax.Array  # () float32
+    next_obs: jax.Array  # (obs_vehicles, num_features), pre-auto-reset
+    terminated: jax.Array  # () bool: no bootstrap
+    valid: jax.Array  # () bool: the agent had not terminated before this step
+
+
+class DQNTrainState(TrainState):
+    target_params: Any
+    gradient_steps: jax.Array  # () int32, gradient steps taken
+
+
+class RunnerState(NamedTuple):
+    train_state: DQNTrainState
+    buffer_state: Any  # flashbax TrajectoryBufferState
+    env_state: Any  # jaxhighway.EnvState, batched over num_envs
+    last_obs: jax.Array  # (num_envs, num_agents, obs_vehicles, num_features)
+    alive: jax.Array  # (num_envs, num_agents) not yet terminated in this episode
+    ep_return: jax.Array  # (num_envs, num_agents)
+    ep_crashed: jax.Array  # (num_envs, num_agents)
+    ep_length: jax.Array  # (num_envs,)
+    env_steps: jax.Array  # () int32
+    rng: jax.Array
+
+
+def td_targets(
+    q_next_target: jax.Array,
+    q_next_online: jax.Array,
+    reward: jax.Array,
+    terminated: jax.Array,
+    gamma: float,
+    double_dqn: bool,
+) -> jax.Array:
+    """y = r + gamma * (1 - terminated) * Q_target(s', a*).
+
+    a* = argmax Q_online(s') (Double DQN) or argmax Q_target(s') (DQN).
+
+    Args:
+        q_next_target, q_next_online: (B, num_actions) Q-values of the true next obs.
+        reward: (B,). terminated: (B,) bool.
+    Returns:
+        (B,) targets.
+    """
+    best = jnp.argmax(q_next_online if double_dqn else q_next_target, axis=-1)
+    q_next = jnp.take_along_axis(q_next_target, best[:, None], axis=-1)[:, 0]
+    return reward + gamma * (1.0 - terminated.astype(reward.dtype)) * q_next
+
+
+def linear_epsilon(config: Config, env_steps: jax.Array) -> jax.Array:
+    """Epsilon after `env_steps` env steps: linear from initial to final over
+    `exploration_fraction * total_timesteps`, then constant."""
+    frac = env_steps / max(config.exploration_fraction * config.total_timesteps, 1.0)
+    eps = config.exploration_initial_eps + frac * (
+        config.exploration_final_eps - config.exploration_initial_eps
+    )
+    return jnp.maximum(eps, config.exploration_final_eps)
+
+
+class TrainFns(NamedTuple):
+    """Pieces of `train`, so a host loop can run jitted chunks of iterations between logs."""
+
+    init: Callable[[jax.Array], RunnerState]
+    iteration: Callable[[RunnerState, Any], tuple[RunnerState, dict[str, jax.Array]]]
+    num_iterations: int
+    network: QNetwork
+
+
+def _check(config: Config, transitions_per_step: int) -> None:
+    positive = ("num_envs", "total_timesteps", "buffer_size", "batch_size", "num_seeds",
+                "target_update_interval", "hidden_sizes")  # fmt: skip
+    for name in positive:
+        value = getattr(config, name)
+        if (len(value) == 0 or min(value) < 1) if isinstance(value, tuple) else value < 1:
+            raise ValueError(f"{name}={value!r} must be >= 1")
+    if config.gradient_steps < 0:
+        raise ValueError(f"gradient_steps={config.gradient_steps} must be >= 0")
+    if config.num_agents < 1:
+        raise ValueError(f"controlled_vehicles={config.num_agents} must be >= 1")
+    if not 0.0 < config.tau <= 1.0:
+        raise ValueError(f"tau={config.tau} must be in (0, 1]")
+    if not 0.0 < config.gamma <= 1.0:
+        raise ValueError(f"gamma={config.gamma} must be in (0, 1]")
+    if not 0.0 <= config.exploration_fraction <= 1.0:
+        raise ValueError(f"exploration_fraction={config.exploration_fraction} not in [0, 1]")
+    for name in ("exploration_initial_eps", "exploration_final_eps"):
+        if not 0.0 <= getattr(config, name) <= 1.0:
+            raise ValueError(f"{name}={getattr(config, name)} must be in [0, 1]")
+    if config.total_timesteps < config.num_envs:
+        raise ValueError(
+            f"total_timesteps={config.total_timesteps} < num_envs={config.num_envs}: "
+            "no iteration would run"
+        )
+    if config.buffer_size < transitions_per_step:
+        raise ValueError(
+            f"buffer_size={config.buffer_size} < num_envs * controlled_vehicles = "
+            f"{transitions_per_step}: one env step would overwrite itself"
+        )
+    if config.batch_size > config.buffer_size:
+        raise ValueError(f"batch_size={config.batch_size} > buffer_size={config.buffer_size}")
+    if not config.batch_size <= max(config.learning_starts, 1) <= config.buffer_size:
+        raise ValueError(
+            f"learning_starts={config.learning_starts} must be in "
+            f"[batch_size={config.batch_size}, buffer_size={config.buffer_size}]"
+        )
+
+
+def make_train_fns(config: Config) -> TrainFns:
+    """Build `init` and `iteration` (pure, vmappable over seeds). One iteration steps the
+    `num_envs` envs once with the epsilon-greedy policy, adds the transitions to the buffer
+    and, once the buffer holds `learning_starts` transitions, takes `gradient_steps`
+    gradient steps."""
+    env, env_params = make_env(config)
+    num_envs, num_agents = config.num_envs, env.num_agents
+    num_actors = num_envs * num_agents
+    _check(config, num_actors)
+    num_iterations = config.total_timesteps // num_envs
+    network = make_network(config, env.num_actions)
+    obs_shape = env.observation_shape[1:]  # (obs_vehicles, num_features)
+    float_dtype = jnp.float32
+    buffer = fbx.make_item_buffer(
+        max_length=config.buffer_size,
+        min_length=max(config.learning_starts, config.batch_size),
+        sample_batch_size=config.batch_size,
+        add_batches=True,
+    )
+
+    def init(rng) -> RunnerState:
+        rng, key_net, key_env = jax.random.split(rng, 3)
+        dummy_obs = jnp.zeros((1, *obs_shape), float_dtype)
+        network_params = network.init(key_net, dummy_obs)
+        tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.lr))
+        train_state = DQNTrainState.create(
+            apply_fn=network.apply,
+            params=network_params,
+            target_params=jax.tree.map(jnp.copy, network_params),
+            gradient_steps=jnp.zeros((), jnp.int32),
+            tx=tx,
+        )
+        obs, env_state = jax.vmap(env.reset_env, in_axes=(0, None))(
+            jax.random.split(key_env, num_envs), env_params
+        )
+        item = Transition(
+            obs=dummy_obs[0],
+            action=jnp.zeros((), jnp.int32),
+            reward=jnp.zeros((), float_dtype),
+            next_obs=dummy_obs[0],
+            terminated=jnp.zeros((), bool),
+            valid=jnp.zeros((), bool),
+        )
+        return RunnerState(
+            train_state=train_state,
+            buffer_state=buffer.init(item),
+            env_state=env_state,
+            last_obs=obs.astype(float_dtype),
+            alive=jnp.ones((num_envs, num_agents), bool),
+            ep_return=jnp.zeros((num_envs, num_agents), float_dtype),
+            ep_crashed=jnp.zeros((num_envs, num_agents), bool),
+            ep_length=jnp.zeros((num_envs,), jnp.int32),
+            env_steps=jnp.zeros((), jnp.int32),
+            rng=rng,
+        )
+
+    def _loss(params, target_params, batch: Transition):
+        q = network.apply(params, batch.obs)
+        q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
+        next_obs = batch.next_obs
+        q_next_target = network.apply(target_params, next_obs)
+        q_next_online = network.apply(params, next_obs) if config.double_dqn else q_next_target
+        y = td_targets(
+            q_next_target, q_next_online, batch.reward, batch.terminated,
+            config.gamma, config.double_dqn,
+        )  # fmt: skip
+        y = jax.lax.stop_gradient(y)
+        weight = batch.valid.astype(float_dtype)
+        loss = jnp.sum(optax.huber_loss(q_taken, y) * weight) / jnp.maximum(jnp.sum(weight), 1)
+        return loss, jnp.sum(q_taken * weight) / jnp.maximum(jnp.sum(weight), 1)
+
+    def _gradient_step(carry, key):
+        train_state, buffer_state = carry
+        batch = buffer.sample(buffer_state, key).experience
+        (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
+            train_state.params, train_state.target_params, batch
+        )
+        train_state = train_state.apply_gradients(grads=grads)
+        steps = train_state.gradient_steps + 1
+        update_target = steps % config.target_update_interval == 0
+        target_params = jax.tree.map(
+            lambda t, p: jnp.where(update_target, config.tau * p + (1.0 - config.tau) * t, t),
+            train_state.target_params,
+            train_state.params,
+        )
+        train_state = train_state.replace(target_params=target_params, gradient_steps=steps)
+        return (train_state, buffer_state), (loss, q_mean)
+
+    def _learn(train_state, buffer_state, key):
+        keys = jax.random.split(key, config.gradient_steps)
+        (train_state, _), (loss, q_mean) = jax.lax.scan(
+            _gradient_step, (train_state, buffer_state), keys
+        )
+        return train_state, jnp.mean(loss), jnp.mean(q_mean)
+
+    def _skip(train_state, buffer_state, key):
+        nan = jnp.full((), jnp.nan, float_dtype)
+        return train_state, nan, nan
+
+    def iteration(rs: RunnerState, unused=None):
+        rng, key_eps, key_rand, key_step, key_learn = jax.random.split(rs.rng, 5)
+
+        # EPSILON-GREEDY ACTION (one decision per agent)
+        epsilon = linear_epsilon(config, rs.env_steps)
+        greedy = greedy_action(network, rs.train_state.params, rs.last_obs)
+        random = jax.random.randint(key_rand, greedy.shape, 0, env.num_actions, jnp.int32)
+        explore = jax.random.uniform(key_eps, greedy.shape) < epsilon
+        action = jnp.where(explore, random, greedy)
+
+        # STEP ENV
+        obs, env_state, reward, terminated, truncated, info = jax.vmap(
+            env.step_auto_reset, in_axes=(0, 0, 0, None)
+        )(jax.random.split(key_step, num_envs), rs.env_state, action, env_params)
+        done = info["done"]  # (num_envs,) the episode ended; the env was reset
+        valid = rs.alive
+        flat = lambda x: x.reshape((num_actors, *x.shape[2:]))  # noqa: E731
+        transitions = Transition(
+            obs=flat(rs.last_obs),
+            action=flat(action),
+            reward=flat(reward.astype(float_dtype)),
+            next_obs=flat(info["final_observation"].astype(float_dtype)),
+            terminated=flat(terminated),
+            valid=flat(valid),
+        )
+        buffer_state = buffer.add(rs.buffer_state, transitions)
+
+        # LEARN
+        learn = (config.gradient_steps > 0) & buffer.can_sample(buffer_state)
+        train_state, loss, q_mean = jax.lax.cond(
+            learn, _learn, _skip, rs.train_state, buffer_state, key_learn
+        )
+
+        # EPISODE STATISTICS (per agent, over the steps it was alive)
+        ep_return = rs.ep_return + reward * valid
+        ep_crashed = rs.ep_crashed | (info["crashed"] & valid)
+        ep_length = rs.ep_length + 1
+        done_a = jnp.broadcast_to(done[:, None], valid.shape)
+        stats = {
+            "env_steps": rs.env_steps + num_envs,
+            "episodes": jnp.sum(done),
+            "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
+            "crash_sum": jnp.sum(done_a & ep_crashed),
+            "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
+            "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
+            "valid_sum": jnp.sum(valid),
+            "loss": loss,
+            "q_mean": q_mean,
+            "epsilon": epsilon,
+        }
+        rs = RunnerState(
+            train_state=train_state,
+            buffer_state=buffer_state,
+            env_state=env_state,
+            last_obs=obs.astype(float_dtype),
+            alive=jnp.where(done_a, True, rs.alive & ~terminated),
+            ep_return=jnp.where(done_a, 0.0, ep_return),
+            ep_crashed=jnp.where(done_a, False, ep_crashed),
+            ep_length=jnp.where(done, 0, ep_length),
+            env_steps=rs.env_steps + num_envs,
+            rng=rng,
+        )
+        return rs, stats
+
+    return TrainFns(init, iteration, num_iterations, network)
+
+
+def summarize(stats: dict[str, Any], num_agents: int) -> dict[str, float]:
+    """Means over a run of iterations of `iteration`'s stats (NumPy, any leading axes):
+    per-agent episode return and crash rate of the episodes that finished, episode length,
+    speed over valid agent steps, mean loss / Q over the iterations that learned."""
+    s = {k: np.asarray(v) for k, v in stats.items()}
+    episodes = max(float(s["episodes"].sum()), 1.0)
+    learned = ~np.isnan(s["loss"])
+    mean_learned = lambda x: float(x[learned].mean()) if learned.any() else float("nan")  # noqa: E731
+    return {
+        "env_steps": int(s["env_steps"].max()),
+        "episodes": int(s["episodes"].sum()),
+        "episode_return": float(s["return_sum"].sum()) / (episodes * num_agents),
+        "crash_rate": float(s["crash_sum"].sum()) / (episodes * num_agents),
+        "episode_length": float(s["length_sum"].sum()) / episodes,
+        "speed": float(s["speed_sum"].sum()) / max(float(s["valid_sum"].sum()), 1.0),
+        "loss": mean_learned(s["loss"]),
+        "q_mean": mean_learned(s["q_mean"]),
+        "epsilon": float(s["epsilon"].reshape(-1)[-1]),
+    }
+
+
+def make_train(config: Config) -> Callable[[jax.Array], dict]:
+    """`train(rng) -> {"runner_state", "metrics"}`; metrics are (num_iterations,) per-iteration
+    stats (sums over envs; see `summarize`).
+
+    Example:
+        >>> keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
+        >>> out = jax.jit(jax.vmap(make_train(config)))(keys)
+    """
+    fns = make_train_fns(config)
+
+    def train(rng):
+        runner_state = fns.init(rng)
+        runner_state, metrics = jax.lax.scan(fns.iteration, runner_state, None, fns.num_iterations)
+        return {"runner_state": runner_state, "metrics": metrics}
+
+    return train
+
+
+def main():
+    config = tyro.cli(Config)
+    keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
+    train = jax.jit(jax.vmap(make_train(config)), compiler_options=jaxhighway.compiler_options())
+    out = jax.block_until_ready(train(keys))
+    last = jax.tree.map(lambda x: np.asarray(x)[:, -1000:], out["metrics"])
+    for name, value in summarize(last, config.num_agents).items():
+        print(f"{name:>16}: {value:.4g}")
+
+
+if __name__ == "__main__":
+    main()

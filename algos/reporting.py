@@ -1,0 +1,69 @@
+"""Host-side reporting shared by the training scripts: learning curve, summary, table."""
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from algos import evaluation
+
+CURVE_PANELS = (("episode_return", "mean per-agent return"),
+                ("crash_rate", "per-agent crash rate"), ("speed", "mean speed [m/s]"))  # fmt: skip
+
+
+def plot_curve(
+    path: Path, history: dict[str, np.ndarray], results: dict, x_key: str = "env_steps"
+) -> None:
+    """Training curves (one line per seed; `history[k]` is (num_seeds, points)) of return,
+    crash rate and speed, with the evaluation results as horizontal lines."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(14, 3.8))
+    for ax, (key, title) in zip(axes, CURVE_PANELS, strict=True):
+        for s, (x, y) in enumerate(zip(history[x_key], history[key], strict=True)):
+            ax.plot(x, y, label=f"train seed {s} (exploring)")
+        eval_key = {"episode_return": "return"}.get(key, key)
+        for (policy, r), style in zip(results.items(), ("-", "--", ":"), strict=True):
+            ax.axhline(r[eval_key], color="k", ls=style, lw=0.8, label=f"eval {policy}")
+        ax.set(title=title, xlabel="env steps")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def write_summary(
+    run_dir: Path,
+    config: Any,
+    train: dict[str, Any],
+    results: dict[str, dict],
+    eval_time: float,
+    t_start: float,
+) -> dict[str, Any]:
+    """summary.json: `train` timings, greedy `eval`, `baselines` (random, idle), config."""
+    summary = {
+        "algo": evaluation.algo_of(config).NAME,
+        "train": train,
+        "eval": results["greedy"],
+        "baselines": {"random": results["random"], "idle": results["idle"]},
+        "eval_time_s": round(eval_time, 2),
+        "total_wall_time_s": round(time.perf_counter() - t_start, 2),
+        "config": dataclasses.asdict(config),
+    }
+    (run_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def print_final(summary: dict[str, Any], results: dict, episodes: int) -> None:
+    t = summary["train"]
+    print(f"\ntrain {t['train_loop_s']:.0f} s + compile {t['compile_time_s']:.0f} s "
+          f"({t['env_steps_per_s']:,.0f} env-steps/s), eval {summary['eval_time_s']:.0f} s, "
+          f"total {summary['total_wall_time_s']:.0f} s")  # fmt: skip
+    print(f"greedy vs baselines, {episodes} episodes, per-agent metrics:")
+    print(evaluation.format_table(results))
