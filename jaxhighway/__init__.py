@@ -1,5 +1,6 @@
 """jaxhighway: highway-env's highway driving as pure JAX functions."""
 
+import jaxhighway.adapters  # noqa: F401  (registers the "jaxhighway/..." Gymnasium ids)
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvConfig, EnvParams, multi_agent_config
 from jaxhighway.registration import make

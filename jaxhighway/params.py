@@ -391,6 +391,8 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
             f"other_vehicles_type {cfg['other_vehicles_type']!r} is not supported yet; "
             f"supported: {IDM_VEHICLE!r}"
         )
+    if cfg["offscreen_rendering"] is None:  # highway-env: render_mode != "human"
+        cfg["offscreen_rendering"] = True
     if cfg["manual_control"]:
         raise NotImplementedError("manual_control=True is not supported")
     return cfg

@@ -1,0 +1,55 @@
+"""Adapters from jaxhighway's functional API to other ecosystems.
+
+- `JaxHighwayEnv`, `JaxHighwayVectorEnv` (gymnasium_env): Gymnasium single and batched
+  vector env, registered as "jaxhighway/highway-v0" and "jaxhighway/highway-fast-v0".
+- `JaxHighwayVecEnv` (sb3): a Stable-Baselines3 `VecEnv` (needs stable-baselines3).
+- `JaxHighwayParallelEnv` (pettingzoo_env): a PettingZoo `ParallelEnv` (needs pettingzoo).
+- `JaxMARLHighway` (jaxmarl): JaxMARL-shaped functional multi-agent env (dicts, "__all__").
+- `GymnaxLegacyHighway` (gymnax): gymnax 0.x-shaped env (`step` returns a 5-tuple with `done`).
+
+Importing this package only imports gymnasium (and registers the ids); each adapter's
+module, and its optional dependency, is imported on first use.
+"""
+
+import importlib
+
+import gymnasium
+
+GYMNASIUM_IDS = {
+    "jaxhighway/highway-v0": "highway-v0",
+    "jaxhighway/highway-fast-v0": "highway-fast-v0",
+}
+
+_LAZY = {
+    "JaxHighwayEnv": "gymnasium_env",
+    "JaxHighwayVectorEnv": "gymnasium_env",
+    "JaxHighwayVecEnv": "sb3",
+    "JaxHighwayParallelEnv": "pettingzoo_env",
+    "JaxMARLHighway": "jaxmarl",
+    "GymnaxLegacyHighway": "gymnax",
+}
+
+__all__ = [*_LAZY, "GYMNASIUM_IDS", "register_envs"]
+
+
+def register_envs() -> None:
+    """Register the Gymnasium ids (idempotent; cheap: entry points are strings)."""
+    for gym_id, env_id in GYMNASIUM_IDS.items():
+        if gym_id in gymnasium.registry:
+            continue
+        gymnasium.register(
+            id=gym_id,
+            entry_point="jaxhighway.adapters.gymnasium_env:JaxHighwayEnv",
+            vector_entry_point="jaxhighway.adapters.gymnasium_env:JaxHighwayVectorEnv",
+            kwargs={"env_id": env_id},
+        )
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        module = importlib.import_module(f"jaxhighway.adapters.{_LAZY[name]}")
+        return getattr(module, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+register_envs()
