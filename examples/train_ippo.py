@@ -21,6 +21,8 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from render_episode import write_rollout_gif  # noqa: E402  (examples/ is on sys.path)
+
 import jaxhighway  # noqa: E402
 from algos import evaluation, ippo, reporting  # noqa: E402
 
@@ -103,6 +105,7 @@ def main():
     # SAVE, EVALUATE, PLOT
     network_params = runner_state.train_state.params
     evaluation.save_checkpoint(run_dir, config, network_params)
+    write_rollout_gif(run_dir, config, network_params, seed=args.eval_seed)
     t0 = time.perf_counter()
     results = evaluation.evaluate_policies(
         config, network_params, args.eval_episodes, args.eval_seed

@@ -4,6 +4,7 @@ import jaxhighway.adapters  # noqa: F401  (registers the "jaxhighway/..." Gymnas
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvConfig, EnvParams, multi_agent_config
 from jaxhighway.registration import make
+from jaxhighway.render import render
 from jaxhighway.seeding import reset_from_highway_seed
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import compiler_options
@@ -19,6 +20,7 @@ __all__ = [
     "compiler_options",
     "make",
     "multi_agent_config",
+    "render",
     "reset_from_highway_seed",
     "__version__",
 ]

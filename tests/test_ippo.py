@@ -169,7 +169,13 @@ def test_train_script_smoke(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "greedy" in proc.stdout and "idle" in proc.stdout
-    for name in ("checkpoint.msgpack", "config.json", "learning_curve.png", "metrics.csv"):
+    for name in (
+        "checkpoint.msgpack",
+        "config.json",
+        "learning_curve.png",
+        "metrics.csv",
+        "rollout.gif",
+    ):
         assert (run_dir / name).exists(), name
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["train"]["env_steps"] == 16
