@@ -45,8 +45,12 @@ RECIPE = dict(
 def run_sb3(total_timesteps: int, seed: int) -> tuple[dict, object]:
     import gymnasium as gym
     import highway_env  # noqa: F401
+    import torch
     from stable_baselines3 import DQN
 
+    # One torch thread: faster for this small MLP on 2 cores, and XLA's threads (idle by
+    # now) cannot contend with it.
+    torch.set_num_threads(1)
     env = gym.make("highway-fast-v0")
     model = DQN(
         "MlpPolicy", env, policy_kwargs=dict(net_arch=list(RECIPE["hidden_sizes"])),
