@@ -71,6 +71,30 @@ def mobil(
     return safe & ~(jerk < m.lane_change_min_acc_gain)
 
 
+# The abort rule is evaluated for the mid-change vehicles only (a few per road), gathered
+# in chunks of this many slots.
+ABORT_CHUNK = 4
+
+
+def chunk_of(mask: Array, start: Array, size: int) -> tuple[Array, Array]:
+    """The set entries of `mask` with rank start .. start + size - 1, in slot order.
+
+    Args:
+        mask: (num_vehicles,) bool.
+        start: () int32, rank of the chunk's first entry.
+        size: chunk size (static).
+
+    Returns:
+        (slots (size,) int32, 0 past the last entry; one_hot (size, num_vehicles) bool,
+        one_hot[m, i] iff slot i is the chunk's m-th entry).
+    """
+    slots = jnp.arange(mask.shape[0], dtype=jnp.int32)
+    rank = jnp.cumsum(mask.astype(jnp.int32)) - 1
+    wanted = start + jnp.arange(size, dtype=jnp.int32)
+    one_hot = mask[None, :] & (rank[None, :] == wanted[:, None])
+    return jnp.sum(jnp.where(one_hot, slots[None, :], 0), axis=1), one_hot
+
+
 def abort_lane_changes(
     vehicles: Vehicles, mid_change: Array, started_target: Array, params: EnvParams
 ) -> Array:
@@ -81,7 +105,8 @@ def abort_lane_changes(
     already acted this frame (their new target counts), vehicles j > i have not (their
     old target counts). Since an aborted vehicle can never cause an abort, the lower-
     triangular dependency is solved exactly by a fixed-point iteration that converges in
-    at most (longest abort chain + 1) rounds.
+    at most (longest abort chain + 1) rounds. Each round evaluates the (i, j) predicate
+    for the mid-change rows i only, `ABORT_CHUNK` rows at a time.
 
     Args:
         vehicles: the state before act (targets are the old targets).
@@ -96,39 +121,62 @@ def abort_lane_changes(
     Source: highway_env/vehicle/behavior.py::IDMVehicle.change_lane_policy
     """
     n = vehicles.speed.shape[0]
-    slots = jnp.arange(n)
+    slots = jnp.arange(n, dtype=jnp.int32)
     lane, target = vehicles.lane_index, vehicles.target_lane_index
     direction = vehicles.direction
     velocity = vehicles.speed[:, None] * direction
-    # (num_vehicles, num_vehicles): predicate of pair (i, j) apart from j's target.
-    d = vehicles.position[None, :, 0] - vehicles.position[:, None, 0]
-    d_star = desired_gap(
-        vehicles.speed[:, None], velocity[:, None], direction[:, None], velocity[None], params.idm
-    )
-    pair = (
-        (slots[:, None] != slots[None, :])
-        & (lane[None, :] != target[:, None])
-        & (d > 0)
-        & (d < d_star)
-        & mid_change[:, None]
-    )
-    earlier = slots[None, :] < slots[:, None]
-    # Targets of j as seen by i, when j does not abort.
-    seen_if_kept = jnp.where(
-        earlier & ~mid_change[None, :], started_target[None, :], target[None, :]
-    )
-    static_hit = pair & (seen_if_kept == target[:, None])
-    # An earlier mid-change j that aborts shows its lane, which never equals i's target.
-    can_flip = static_hit & earlier & mid_change[None, :]
+    x = vehicles.position[:, 0]
+    num_mid = jnp.sum(mid_change.astype(jnp.int32))
 
-    def body(carry):
+    def rows_of(who: Array) -> tuple[Array, Array]:
+        """(static_hit, can_flip) rows (chunk, num_vehicles) of the queriers `who`."""
+        d = x[None, :] - x[who][:, None]
+        d_star = desired_gap(
+            vehicles.speed[who][:, None],
+            velocity[who][:, None],
+            direction[who][:, None],
+            velocity[None],
+            params.idm,
+        )
+        target_i = target[who][:, None]
+        pair = (slots[None, :] != who[:, None]) & (lane[None, :] != target_i) & (d > 0)
+        pair = pair & (d < d_star)
+        earlier = slots[None, :] < who[:, None]
+        # Targets of j as seen by i, when j does not abort.
+        seen_if_kept = jnp.where(
+            earlier & ~mid_change[None, :], started_target[None, :], target[None, :]
+        )
+        static_hit = pair & (seen_if_kept == target_i)
+        # An earlier mid-change j that aborts shows its lane, which never equals i's target.
+        return static_hit, static_hit & earlier & mid_change[None, :]
+
+    def sweep(abort: Array) -> tuple[Array, Array]:
+        """One fixed-point round over every mid-change row: (new abort, any flippable)."""
+
+        def body(carry):
+            start, new, flippable = carry
+            who, one_hot = chunk_of(mid_change, start, ABORT_CHUNK)
+            static_hit, can_flip = rows_of(who)
+            hit = jnp.any(static_hit & ~(can_flip & abort[None, :]), axis=1)
+            valid = jnp.any(one_hot, axis=1)
+            new = new | jnp.any(one_hot & (hit & valid)[:, None], axis=0)
+            flippable = flippable | jnp.any(can_flip & valid[:, None])
+            return start + ABORT_CHUNK, new, flippable
+
+        init = (jnp.zeros((), jnp.int32), jnp.zeros(n, bool), jnp.zeros((), bool))
+        _, new, flippable = jax.lax.while_loop(lambda c: c[0] < num_mid, body, init)
+        return new, flippable
+
+    # Round 0 assumes every flippable earlier vehicle aborts; without flippable hits that
+    # is already the fixed point (the common case).
+    abort0, flippable = sweep(jnp.ones(n, bool))
+
+    def round_(carry):
         abort, _ = carry
-        new = jnp.any(static_hit & ~(can_flip & abort[None, :]), axis=1)
+        new, _ = sweep(abort)
         return new, jnp.any(new != abort)
 
-    abort0 = jnp.any(static_hit & ~can_flip, axis=1)
-    # Without flippable hits abort0 is already the fixed point (the common case).
-    abort, _ = jax.lax.while_loop(lambda c: c[1], body, (abort0, jnp.any(can_flip)))
+    abort, _ = jax.lax.while_loop(lambda c: c[1], round_, (abort0, flippable))
     return abort
 
 
