@@ -18,7 +18,7 @@ import json
 import sys
 import time
 from pathlib import Path
-from typing import Any, Literal
+from typing import Literal
 
 import jax
 import jax.numpy as jnp
@@ -26,6 +26,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
+from algos.reporting import checkpoint_policy  # noqa: E402
 from jaxhighway import video  # noqa: E402
 
 IDLE_ACTION = 1  # DiscreteMetaAction IDLE
@@ -68,21 +69,6 @@ class Args:
     """[px/m] (default: the env's scaling, 5.5)."""
 
 
-def checkpoint_policy(config: Any, network_params: Any, seed_index: int = 0):
-    """(env, env_params, policy) of a trained run's greedy policy; `network_params` has a
-    leading seed axis, as `algos.evaluation.load_checkpoint` returns it."""
-    from algos import evaluation
-
-    env, env_params = evaluation.algo_of(config).make_env(config)
-    act = evaluation.make_policy(config)
-    params = jax.tree.map(lambda x: x[seed_index], network_params)
-
-    def policy(key, obs):
-        return act(params, obs, key, 0)  # 0: greedy
-
-    return env, env_params, policy
-
-
 def baseline_policy(env: jaxhighway.HighwayEnv, name: str):
     """`random` (uniform over the action space) or `idle` policy of `env`."""
     if name == "random":
@@ -90,16 +76,6 @@ def baseline_policy(env: jaxhighway.HighwayEnv, name: str):
     if name == "idle":
         return lambda key, obs: jnp.full(env.action_shape, IDLE_ACTION, jnp.int32)
     raise ValueError(f"unknown policy {name!r}; allowed: random, idle")
-
-
-def write_rollout_gif(
-    run_dir: str | Path, config: Any, network_params: Any, seed: int = 0, **kwargs: Any
-) -> dict:
-    """Write `<run_dir>/rollout.gif`: one episode of the greedy policy of training seed 0
-    (what the training scripts call when they finish). `kwargs` go to `video.rollout_gif`."""
-    env, env_params, policy = checkpoint_policy(config, network_params)
-    path = Path(run_dir) / "rollout.gif"
-    return video.rollout_gif(env, env_params, policy, jax.random.key(seed), path, **kwargs)
 
 
 def main():

@@ -24,10 +24,8 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from render_episode import write_rollout_gif  # noqa: E402  (examples/ is on sys.path)
-
 import jaxhighway  # noqa: E402
-from algos import dqn, evaluation, reporting  # noqa: E402
+from algos import dqn, reporting  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,17 +103,9 @@ def main():
                   f"| Q {cs['q_mean']:.2f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
 
-    # SAVE, EVALUATE, PLOT
+    # SAVE, RENDER, EVALUATE, PLOT
     network_params = runner_state.train_state.params
-    evaluation.save_checkpoint(run_dir, config, network_params)
-    write_rollout_gif(run_dir, config, network_params, seed=args.eval_seed)
-    t0 = time.perf_counter()
-    results = evaluation.evaluate_policies(
-        config, network_params, args.eval_episodes, args.eval_seed
-    )
-    eval_time = time.perf_counter() - t0
     history_arr = {k: np.asarray(v).T for k, v in history.items()}  # (num_seeds, chunks)
-    reporting.plot_curve(run_dir / "learning_curve.png", history_arr, results)
     env_steps = iterations * config.num_envs * config.num_seeds
     train = {
         "env_steps": env_steps,
@@ -128,8 +118,10 @@ def main():
         "num_iterations": iterations,
         "num_seeds": config.num_seeds,
     }
-    summary = reporting.write_summary(run_dir, config, train, results, eval_time, t_start)
-    reporting.print_final(summary, results, args.eval_episodes)
+    reporting.finish_run(
+        run_dir, config, network_params, history_arr, train, args.eval_episodes, args.eval_seed,
+        t_start,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

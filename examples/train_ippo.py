@@ -21,10 +21,8 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from render_episode import write_rollout_gif  # noqa: E402  (examples/ is on sys.path)
-
 import jaxhighway  # noqa: E402
-from algos import evaluation, ippo, reporting  # noqa: E402
+from algos import ippo, reporting  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -102,16 +100,8 @@ def main():
                   f" | speed {cs['speed']:5.2f} | entropy {cs['entropy']:.3f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
 
-    # SAVE, EVALUATE, PLOT
+    # SAVE, RENDER, EVALUATE, PLOT
     network_params = runner_state.train_state.params
-    evaluation.save_checkpoint(run_dir, config, network_params)
-    write_rollout_gif(run_dir, config, network_params, seed=args.eval_seed)
-    t0 = time.perf_counter()
-    results = evaluation.evaluate_policies(
-        config, network_params, args.eval_episodes, args.eval_seed
-    )
-    eval_time = time.perf_counter() - t0
-    reporting.plot_curve(run_dir / "learning_curve.png", history, results)
     env_steps = num_updates * steps_per_update * config.num_seeds
     train = {
         "env_steps": env_steps,
@@ -123,8 +113,10 @@ def main():
         "num_updates": num_updates,
         "num_seeds": config.num_seeds,
     }
-    summary = reporting.write_summary(run_dir, config, train, results, eval_time, t_start)
-    reporting.print_final(summary, results, args.eval_episodes)
+    reporting.finish_run(
+        run_dir, config, network_params, history, train, args.eval_episodes, args.eval_seed,
+        t_start,
+    )  # fmt: skip
 
 
 if __name__ == "__main__":
