@@ -278,7 +278,7 @@ NON_DEFAULT = {
 }
 # Keys whose non-default value jaxhighway refuses (NotImplementedError naming the key or
 # the requested type); every other key is honoured (render-only keys are kept in
-# `env.config` and have no effect: jaxhighway does not render).
+# `env.config`; only jaxhighway.render and the Gymnasium env's render() read them).
 REFUSED = {
     "observation": "OccupancyGrid",
     "action": "ContinuousAction",
@@ -319,3 +319,17 @@ def test_every_highway_env_key_is_honoured_or_refused(key):
         np.testing.assert_allclose(np.asarray(getattr(params, key), float), value)
     elif hasattr(env.env_config, key):  # static shape/control-flow setting
         assert getattr(env.env_config, key) == value
+
+
+def test_gymnasium_env_renders_rgb_frames():
+    from gymnasium.utils.env_checker import check_env
+
+    env = gym.make("jaxhighway/highway-fast-v0", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (150, 600, 3) and frame.dtype == np.uint8
+    env.step(1)
+    assert not np.array_equal(env.render(), frame)  # the camera follows the moving ego
+    check_env(env.unwrapped)
+    with pytest.raises(NotImplementedError, match="human"):
+        JaxHighwayEnv("highway-v0", render_mode="human")

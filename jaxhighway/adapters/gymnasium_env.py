@@ -37,7 +37,8 @@ def single_spaces(env: HighwayEnv) -> tuple[spaces.Space, spaces.Space]:
 def _no_render(render_mode: str | None) -> None:
     if render_mode is not None:
         raise NotImplementedError(
-            f"render_mode={render_mode!r} is not supported: jaxhighway does not render"
+            f"render_mode={render_mode!r} is not supported by this adapter; render states "
+            "with jaxhighway.render"
         )
 
 
@@ -66,21 +67,28 @@ class JaxHighwayEnv(gym.Env):
         env_id: "highway-v0" or "highway-fast-v0".
         config: highway-env config dict (see `jaxhighway.make`); `self.config` is the
             resolved dict.
-        render_mode: must be None (jaxhighway does not render).
+        render_mode: None, or "rgb_array": `render()` returns the current frame from
+            `jaxhighway.render` (uint8 (screen_height, screen_width, 3), camera on
+            controlled vehicle 0, highway-env's look).
 
     `reset(seed=s)` draws the episode from `jax.random.key(s)`: the same seed gives the same
     episode. Observations are float32 NumPy arrays; actions are ints or NumPy ints.
     """
 
-    metadata = {"render_modes": [], "render_fps": 1}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
 
     def __init__(
         self, env_id: str = "highway-v0", config: dict | None = None, render_mode: str | None = None
     ):
-        _no_render(render_mode)
-        self.render_mode = None
+        if render_mode not in (None, "rgb_array"):
+            raise NotImplementedError(
+                f"render_mode={render_mode!r} is not supported; allowed: None, 'rgb_array'"
+            )
+        self.render_mode = render_mode
         self.jax_env, self.params = jaxhighway.make(env_id, config)
         self.config = self.jax_env.config
+        self.metadata = {**self.metadata, "render_fps": self.jax_env.env_config.policy_frequency}
+        self._render_fn = jax.jit(lambda state: jaxhighway.render(state, self.jax_env))
         obs, act = single_spaces(self.jax_env)
         k = self.jax_env.num_agents
         self._multi_obs = self.jax_env.multi_agent
@@ -104,6 +112,12 @@ class JaxHighwayEnv(gym.Env):
         self._key, key = jax.random.split(self._key)
         obs, self._state = self._reset_fn(key, self.params)
         return self._obs(obs), {}
+
+    def render(self) -> np.ndarray | None:
+        """The current frame (uint8 (H, W, 3)) with render_mode="rgb_array", else None."""
+        if self.render_mode is None or self._state is None:
+            return None
+        return np.asarray(self._render_fn(self._state))
 
     def step(self, action):
         if self._state is None:
