@@ -36,7 +36,9 @@ import numpy as np
 from scipy import stats
 
 import jaxhighway
-from parity.statistics import HEADWAY_CAP, chi2_homogeneity, to_jsonable
+from parity.stat_report import to_jsonable
+from parity.stat_tests import chi2_homogeneity
+from parity.statistics import HEADWAY_CAP
 
 CONFIGS = {
     "highway-v0": ("highway-v0", {}),

@@ -57,6 +57,16 @@ from scipy import stats
 
 import jaxhighway
 from jaxhighway.constants import PERCEPTION_DISTANCE
+from parity.stat_report import to_jsonable, to_markdown
+from parity.stat_tests import (
+    _f,
+    chi2_homogeneity,
+    counts_of,
+    episode_histograms,
+    mean_diff,
+    permutation_chi2,
+    proportion_test,
+)
 
 CONFIGS = {
     "highway-v0": ("highway-v0", {}),
@@ -320,123 +330,6 @@ def run_highway_env(env_id: str, config: dict, seeds: int, seed: int, log=print)
 
 
 # --------------------------------------------------------------------------- tests
-def _f(x) -> float:
-    return float(x)
-
-
-def mean_diff(a, b) -> dict:
-    """Difference of means a - b with a normal (Welch) 95% CI."""
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    d = a.mean() - b.mean()
-    se = math.sqrt(a.var(ddof=1) / a.size + b.var(ddof=1) / b.size)
-    return {"diff": d, "ci95": [d - 1.96 * se, d + 1.96 * se]}
-
-
-def merge_groups(totals, min_total: float = 10.0) -> np.ndarray:
-    """Bin -> group map merging adjacent bins (left to right) until every group has a
-    pooled count >= `min_total` (with two groups of similar size, expected counts >= ~5)."""
-    groups, g, acc = np.zeros(len(totals), np.int64), 0, 0.0
-    for i, t in enumerate(totals):
-        groups[i], acc = g, acc + t
-        if acc >= min_total:
-            g, acc = g + 1, 0.0
-    if 0 < acc < min_total and g > 0:  # a short last group joins the one before
-        groups[groups == g] = g - 1
-    return groups
-
-
-def _merged(counts, groups) -> np.ndarray:
-    counts = np.asarray(counts, np.float64)
-    out = np.zeros((*counts.shape[:-1], int(groups.max()) + 1))
-    np.add.at(out, (..., groups), counts)
-    return out
-
-
-def pearson_chi2(a, b) -> np.ndarray:
-    """Pearson chi-square of 2 x k tables (rows a, b; leading axes batched)."""
-    total = a + b
-    n_a, n_b = a.sum(-1, keepdims=True), b.sum(-1, keepdims=True)
-    n = n_a + n_b
-    e_a, e_b = total * n_a / n, total * n_b / n
-    with np.errstate(invalid="ignore", divide="ignore"):
-        terms = np.where(total > 0, (a - e_a) ** 2 / e_a + (b - e_b) ** 2 / e_b, 0.0)
-    return terms.sum(-1)
-
-
-def chi2_homogeneity(counts_a, counts_b, min_total: float = 10.0) -> dict:
-    """Chi-square homogeneity test of two count vectors over the same bins (sparse adjacent
-    bins merged, see `merge_groups`), with the total variation distance of the two
-    normalised histograms."""
-    a, b = np.asarray(counts_a, np.float64), np.asarray(counts_b, np.float64)
-    groups = merge_groups(a + b, min_total)
-    ma, mb = _merged(a, groups), _merged(b, groups)
-    k = ma.size
-    tv = 0.5 * np.abs(a / a.sum() - b / b.sum()).sum()
-    if k < 2:
-        return {"chi2": 0.0, "dof": 0, "p": 1.0, "tv_distance": _f(tv)}
-    chi2 = float(pearson_chi2(ma, mb))
-    return {"chi2": chi2, "dof": k - 1, "p": _f(stats.chi2.sf(chi2, k - 1)), "tv_distance": _f(tv)}
-
-
-def episode_histograms(values, lengths, bins) -> np.ndarray:
-    """(episodes, bins - 1) histogram of each episode's per-step values (values are the
-    episodes' steps concatenated in order, `lengths` steps each)."""
-    n = len(lengths)
-    episode = np.repeat(np.arange(n), lengths)
-    idx = np.clip(np.searchsorted(bins, values, side="right") - 1, 0, len(bins) - 2)
-    out = np.zeros((n, len(bins) - 1))
-    np.add.at(out, (episode, idx), 1.0)
-    return out
-
-
-def permutation_chi2(hist_a, hist_b, reps: int = 2000, seed: int = 0) -> dict:
-    """Chi-square homogeneity of per-step histograms with an episode-level permutation
-    null: whole episodes are reassigned between the two samples, so the correlation of
-    steps within an episode is kept (valid where the naive chi-square is not)."""
-    pooled = np.concatenate([hist_a, hist_b])
-    groups = merge_groups(pooled.sum(0))
-    g = _merged(pooled, groups)
-    n_a, n = len(hist_a), len(pooled)
-    total = g.sum(0)
-    a = g[:n_a].sum(0)
-    observed = float(pearson_chi2(a, total - a))
-    rng = np.random.default_rng(seed)
-    hits, block = 0, 250
-    for start in range(0, reps, block):
-        r = min(block, reps - start)
-        mask = np.zeros((r, n), np.float32)
-        for i in range(r):
-            mask[i, rng.permutation(n)[:n_a]] = 1.0
-        pa = mask @ g.astype(np.float32)
-        hits += int((pearson_chi2(pa.astype(np.float64), total - pa) >= observed - 1e-9).sum())
-    return {"chi2": observed, "reps": reps, "p": (hits + 1) / (reps + 1)}
-
-
-def proportion_test(x_a, x_b) -> dict:
-    """Crash rates: two-proportion z-test (pooled), Fisher's exact test, difference CI."""
-    x_a, x_b = np.asarray(x_a, bool), np.asarray(x_b, bool)
-    na, nb, ka, kb = x_a.size, x_b.size, int(x_a.sum()), int(x_b.sum())
-    pa, pb = ka / na, kb / nb
-    pool = (ka + kb) / (na + nb)
-    se0 = math.sqrt(max(pool * (1 - pool) * (1 / na + 1 / nb), 1e-300))
-    z = (pa - pb) / se0
-    se = math.sqrt(pa * (1 - pa) / na + pb * (1 - pb) / nb)
-    fisher = stats.fisher_exact([[ka, na - ka], [kb, nb - kb]]).pvalue
-    return {
-        "rate_a": pa,
-        "rate_b": pb,
-        "diff": pa - pb,
-        "ci95": [pa - pb - 1.96 * se, pa - pb + 1.96 * se],
-        "z": z,
-        "p_z": _f(2 * stats.norm.sf(abs(z))),
-        "p_fisher": _f(fisher),
-    }
-
-
-def counts_of(x, top: int) -> np.ndarray:
-    return np.bincount(np.minimum(np.asarray(x), top), minlength=top + 1)
-
-
 def independent_tests(a: dict, b: dict, reps: int = 2000) -> dict:
     """Two-sample tests of run a (float32) against an independent run b."""
     res = {"crashed": proportion_test(a["crashed"], b["crashed"])}
@@ -507,11 +400,6 @@ def paired_tests(a: dict, b: dict) -> dict:
 
 
 PAIRED_DISCRETE = ("crashed", "length", "lane_changes")
-PAIRED_NOTE = (
-    "\\* Continuous paired differences are float32 rounding where the discrete outcome is "
-    "the same; their Wilcoxon test detects any systematic rounding bias, however small, so "
-    "it is not counted in 'smallest p (paired)', which covers the discrete outcomes only."
-)
 
 
 def summary(m: dict) -> dict:
@@ -545,141 +433,6 @@ def min_p(tests: dict) -> float:
 
 
 # --------------------------------------------------------------------------- report
-def _ci(t) -> str:
-    return f"{t['diff']:+.4g} [{t['ci95'][0]:+.3g}, {t['ci95'][1]:+.3g}]"
-
-
-def independent_rows(t: dict, label_b: str) -> list[str]:
-    c = t["crashed"]
-    rows = [
-        f"| crash rate | {c['rate_a']:.4f} | {c['rate_b']:.4f} | {_ci(c)} | "
-        f"z-test p={c['p_z']:.3g}; Fisher p={c['p_fisher']:.3g} |"
-    ]
-    for k, label in (("length", "episode length [steps]"), ("lane_changes", "lane changes")):
-        s = t[k]
-        rows.append(
-            f"| {label} | {s['mean_a']:.3f} | {s['mean_b']:.3f} | {_ci(s)} | KS p={s['p_ks']:.3g}; "
-            f"MW p={s['p_mannwhitney']:.3g}; chi2 p={s['chi2']['p']:.3g} ({s['chi2']['dof']} dof) |"
-        )
-    for k, label in (
-        ("mean_speed", "mean speed / episode [m/s]"),
-        ("mean_headway", "mean headway / episode [m]"),
-        ("return", "return"),
-    ):
-        s = t[k]
-        rows.append(
-            f"| {label} | {s['mean_a']:.3f} | {s['mean_b']:.3f} | {_ci(s)} | KS p={s['p_ks']:.3g} |"
-        )
-    for k, label in (
-        ("speed_steps", "per-step speed hist."),
-        ("headway_steps", "per-step headway hist."),
-    ):
-        s = t[k]
-        h, q = s["chi2_descriptive"], s["chi2_permutation"]
-        rows.append(
-            f"| {label} | mean {s['mean_a']:.3f} (n={s['n_a']}) | mean {s['mean_b']:.3f} "
-            f"(n={s['n_b']}) | TV dist. {h['tv_distance']:.4f} | episode-permutation chi2 "
-            f"p={q['p']:.3g}; naive chi2 p={h['p']:.3g} ({h['dof']} dof, descriptive) |"
-        )
-    head = (
-        f"| statistic | float32 | {label_b} | difference (95% CI) | two-sample tests |\n"
-        "|---|---|---|---|---|"
-    )
-    return [head, *rows]
-
-
-def paired_rows(p: dict, label_b: str, label_a: str = "float32") -> list[str]:
-    c = p["crashed"]
-    rows = [
-        f"| episodes with same crash / length / lane changes / all three | "
-        f"{p['same_crashed']:.4f} / {p['same_length']:.4f} / {p['same_lane_changes']:.4f} / "
-        f"{p['same_all']:.4f} | |",
-        f"| crash flag: {label_a} only / {label_b} only | {c['only_a']} / {c['only_b']}; "
-        f"diff {_ci(c)} | McNemar exact p={c['p_mcnemar_exact']:.3g} |",
-    ]
-    for k, label in (
-        ("length", "length"),
-        ("lane_changes", "lane changes"),
-        ("mean_speed", "mean speed*"),
-        ("mean_headway", "mean headway*"),
-        ("return", "return*"),
-    ):
-        s = p[k]
-        rows.append(
-            f"| paired diff. {label} | {_ci(s)}; max abs {s['max_abs_diff']:.3g} | "
-            f"Wilcoxon p={s['p_wilcoxon']:.3g} |"
-        )
-    head = f"| paired ({label_a} vs {label_b}, n={p['n']}) | value | test |\n|---|---|---|"
-    return [head, *rows]
-
-
-def to_markdown(result: dict) -> str:
-    meta = result["meta"]
-    lines = [
-        "# float32 statistical equivalence (random policy)",
-        "",
-        f"`{meta['command']}`: {meta['episodes']} episodes per config and run, seed "
-        f"{meta['seed']}, jax {meta['jax']}, total wall {meta['wall_s']:.0f} s. float32 uses "
-        "the `jax.random` reset; float64 (independent keys) stands in for highway-env "
-        "(within ~1e-11 m of it over full episodes). Differences are float32 - float64. "
-        "Per-step histograms: the naive chi-square treats correlated steps as independent "
-        "(descriptive only); the episode-permutation chi-square (whole episodes reassigned "
-        "between the samples) is the valid test. See `parity/statistics.py` for the definitions.",
-        "",
-        "| config | crash rate f32 / f64 | mean length f32 / f64 | lane changes f32 / f64 "
-        "| smallest p (two-sample) | smallest p (paired) | same outcome (paired) |",
-        "|---|---|---|---|---|---|---|",
-    ]
-    for name, r in result["configs"].items():
-        a, b = r["summary"]["f32"], r["summary"]["f64"]
-        lines.append(
-            f"| {name} | {a['crash_rate']:.4f} / {b['crash_rate']:.4f} | "
-            f"{a['mean_length']:.2f} / {b['mean_length']:.2f} | "
-            f"{a['mean_lane_changes']:.3f} / {b['mean_lane_changes']:.3f} | "
-            f"{r['min_p_independent']:.3g} | {r['min_p_paired']:.3g} | "
-            f"{r['paired']['same_all']:.4f} |"
-        )
-    for name, r in result["configs"].items():
-        lines += ["", f"## {name}", "", "float32 vs float64 (independent resets and actions):", ""]
-        lines += independent_rows(r["independent"], "float64")
-        lines += ["", "float32 vs float64 from the same initial states and actions:", ""]
-        lines += paired_rows(r["paired"], "float64")
-        lines += ["", PAIRED_NOTE]
-    for name, hw in result.get("highway_env", {}).items():
-        n = hw["episodes"]
-        lines += [
-            "",
-            f"## Direct check against highway-env: {name}, {n} episodes",
-            "",
-            f"Real highway-env, seeds 0..{n - 1}, random actions ({hw['wall_s']:.0f} s).",
-        ]
-        if "independent_f32" in hw:
-            lines += ["", "jaxhighway float32 (the sample above) vs highway-env:", ""]
-            lines += independent_rows(hw["independent_f32"], "highway-env")
-        for tag, label in (("paired_f32", "float32"), ("paired_f64", "float64")):
-            lines += [
-                "",
-                f"jaxhighway {label} from `reset_from_highway_seed(seed)` with the "
-                "same actions vs highway-env (paired):",
-                "",
-            ]
-            lines += paired_rows(hw[tag], "highway-env", f"jaxhighway {label}")
-    return "\n".join(lines) + "\n"
-
-
-def to_jsonable(x):
-    if isinstance(x, dict):
-        return {k: to_jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [to_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
-    return x
-
-
-# --------------------------------------------------------------------------- main
 def run(configs, episodes, batch, seed, highway_env=None, log=print) -> dict:
     """Run every config (and real highway-env for {config: episodes} in `highway_env`);
     returns the result dict (and the raw metrics under "_metrics")."""
