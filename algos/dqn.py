@@ -38,16 +38,16 @@ import tyro
 from flax.training.train_state import TrainState
 
 import jaxhighway
+from algos.common import RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
 from jaxhighway.params import resolve_config
 
 NAME = "dqn"
 
 
 @dataclasses.dataclass(frozen=True)
-class Config:
+class Config(RunConfig):
     """DQN on highway-fast-v0 (single agent), or IDQN on the multi-agent highway."""
 
-    # ENV
     env_id: Literal["highway-v0", "highway-fast-v0"] | None = None
     """jaxhighway env id (None: highway-fast-v0, or highway-v0 with --multi-agent)."""
     multi_agent: bool = False
@@ -57,18 +57,6 @@ class Config:
     vehicles_count: int | None = None
     """Uncontrolled IDM/MOBIL vehicles (None: the env id's default, or 10 with
     --multi-agent)."""
-    lanes_count: int | None = None
-    """Number of lanes (None: the env id's default)."""
-    duration: int | None = None
-    """Episode time limit [s] (None: the env id's default)."""
-    multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
-    """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
-
-    # RUN
-    seed: int = 0
-    """Base seed; seed i of `num_seeds` uses split(key(seed), num_seeds)[i]."""
-    num_seeds: int = 1
-    """Independent training runs, vmapped together."""
 
     # DQN
     num_envs: int = 32
@@ -117,28 +105,11 @@ class Config:
             return self.controlled_vehicles
         return 3 if self.multi_agent else 1
 
-
-def env_config(config: Config) -> dict[str, Any]:
-    """The highway-env config dict of `config` (always multi-agent: obs and action have an
-    agent axis, of size 1 for single-agent DQN)."""
-    vehicles = config.vehicles_count
-    if vehicles is None:
-        default = resolve_config(config.resolved_env_id)["vehicles_count"]
-        vehicles = 10 if config.multi_agent else default
-    cfg: dict[str, Any] = {
-        **jaxhighway.multi_agent_config(config.num_agents, vehicles),
-        "multi_agent_termination": config.multi_agent_termination,
-    }
-    if config.lanes_count is not None:
-        cfg["lanes_count"] = config.lanes_count
-    if config.duration is not None:
-        cfg["duration"] = config.duration
-    return cfg
-
-
-def make_env(config: Config) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
-    """`jaxhighway.make` for `config`."""
-    return jaxhighway.make(config.resolved_env_id, config=env_config(config))
+    @property
+    def num_vehicles(self) -> int:
+        if self.vehicles_count is not None:
+            return self.vehicles_count
+        return 10 if self.multi_agent else resolve_config(self.resolved_env_id)["vehicles_count"]
 
 
 class QNetwork(nn.Module):

@@ -36,33 +36,21 @@ from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 
 import jaxhighway
+from algos.common import RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
 
 NAME = "ippo"
 
 
 @dataclasses.dataclass(frozen=True)
-class Config:
+class Config(RunConfig):
     """IPPO on multi-agent highway: K controlled vehicles share one policy."""
 
-    # ENV
     env_id: Literal["highway-v0", "highway-fast-v0"] = "highway-v0"
     """jaxhighway env id (mirrors highway-env)."""
     controlled_vehicles: int = 3
     """Number of controlled vehicles (agents), all driven by the shared policy."""
     vehicles_count: int = 10
     """Number of uncontrolled IDM/MOBIL traffic vehicles."""
-    lanes_count: int | None = None
-    """Number of lanes (None: the env id's default, 4 for highway-v0)."""
-    duration: int | None = None
-    """Episode time limit [s] = steps at policy_frequency 1 (None: env default, 40)."""
-    multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
-    """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
-
-    # RUN
-    seed: int = 0
-    """Base seed; seed i of `num_seeds` uses split(key(seed), num_seeds)[i]."""
-    num_seeds: int = 1
-    """Independent training runs, vmapped together."""
 
     # PPO
     num_envs: int = 1024
@@ -105,24 +93,9 @@ class Config:
     def num_agents(self) -> int:
         return self.controlled_vehicles
 
-
-def env_config(config: Config) -> dict[str, Any]:
-    """The highway-env config dict of `config` (always multi-agent: obs and action have an
-    agent axis even when controlled_vehicles == 1)."""
-    cfg: dict[str, Any] = {
-        **jaxhighway.multi_agent_config(config.controlled_vehicles, config.vehicles_count),
-        "multi_agent_termination": config.multi_agent_termination,
-    }
-    if config.lanes_count is not None:
-        cfg["lanes_count"] = config.lanes_count
-    if config.duration is not None:
-        cfg["duration"] = config.duration
-    return cfg
-
-
-def make_env(config: Config) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
-    """`jaxhighway.make` for `config`."""
-    return jaxhighway.make(config.env_id, config=env_config(config))
+    @property
+    def num_vehicles(self) -> int:
+        return self.vehicles_count
 
 
 # NETWORKS

@@ -1,0 +1,45 @@
+"""What the algorithms' configs share: the env and run options and the env they build."""
+
+import dataclasses
+from typing import Any, Literal
+
+import jaxhighway
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Env and run options shared by `ippo.Config` and `dqn.Config`. A subclass provides
+    `resolved_env_id`, `num_agents` and `num_vehicles` (uncontrolled vehicles)."""
+
+    # ENV
+    lanes_count: int | None = None
+    """Number of lanes (None: the env id's default, 4 for highway-v0, 3 for -fast-v0)."""
+    duration: int | None = None
+    """Episode time limit [s] (None: the env id's default, 40 for highway-v0, 30 for -fast)."""
+    multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
+    """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
+
+    # RUN
+    seed: int = 0
+    """Base seed; seed i of `num_seeds` uses split(key(seed), num_seeds)[i]."""
+    num_seeds: int = 1
+    """Independent training runs, vmapped together."""
+
+
+def env_config(config: Any) -> dict[str, Any]:
+    """The highway-env config dict of an algorithm config (always multi-agent: obs and
+    action have an agent axis, of size 1 with one controlled vehicle)."""
+    cfg: dict[str, Any] = {
+        **jaxhighway.multi_agent_config(config.num_agents, config.num_vehicles),
+        "multi_agent_termination": config.multi_agent_termination,
+    }
+    if config.lanes_count is not None:
+        cfg["lanes_count"] = config.lanes_count
+    if config.duration is not None:
+        cfg["duration"] = config.duration
+    return cfg
+
+
+def make_env(config: Any) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
+    """`jaxhighway.make` for an algorithm config."""
+    return jaxhighway.make(config.resolved_env_id, config=env_config(config))
