@@ -203,12 +203,12 @@ def test_train_script_smoke(tmp_path):
 
 @pytest.mark.slow
 def test_dqn_learns_highway_fast():
-    """highway-fast-v0 with 10 IDM vehicles: the greedy Q-policy beats idle on return and
-    crash rate."""
-    config = dqn.Config(vehicles_count=10, total_timesteps=96_000, hidden_sizes=(64, 64))
+    """The default config on highway-fast-v0 (20 IDM vehicles) for 640k env steps (~2-3 min
+    on 2 CPUs): the greedy Q-policy clearly beats idle (return ~11, crashes ~95%)."""
+    config = dqn.Config(total_timesteps=640_000)
     out = jax.jit(jax.vmap(dqn.make_train(config)))(jax.random.split(jax.random.key(0), 1))
     params = out["runner_state"].train_state.params
     results = evaluation.evaluate_policies(config, params, num_episodes=256, seed=1)
     greedy, idle = results["greedy"], results["idle"]
-    assert greedy["return"] > idle["return"] + 2.0, results
-    assert greedy["crash_rate"] < idle["crash_rate"] - 0.1, results
+    assert greedy["return"] > idle["return"] + 5.0, results
+    assert greedy["crash_rate"] < idle["crash_rate"] - 0.3, results
