@@ -27,7 +27,6 @@ writes parity/results/reset_stats.{json,md}.
 
 import argparse
 import json
-import os
 import sys
 import time
 
@@ -36,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 import jaxhighway
-from parity.stat_report import to_jsonable
+from parity.stat_report import write_results
 from parity.stat_tests import chi2_homogeneity
 from parity.statistics import HEADWAY_CAP
 
@@ -309,13 +308,7 @@ def main(argv=None) -> int:
     result["meta"]["command"] = "python -m parity.reset_statistics " + " ".join(
         argv if argv is not None else sys.argv[1:]
     )
-    md = to_markdown(result)
-    print(md)
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "reset_stats.json"), "w") as f:
-        json.dump(to_jsonable(result), f, indent=1)
-    with open(os.path.join(args.out, "reset_stats.md"), "w") as f:
-        f.write(md)
+    write_results(args.out, "reset_stats", result, to_markdown(result))
     return 0
 
 

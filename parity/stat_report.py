@@ -1,6 +1,8 @@
 """Markdown and JSON output of `python -m parity.statistics` results."""
 
+import json
 import math
+import os
 
 import numpy as np
 
@@ -146,3 +148,13 @@ def to_jsonable(x):
 
 
 # --------------------------------------------------------------------------- main
+
+
+def write_results(out_dir: str, name: str, result: dict, markdown: str) -> None:
+    """Print `markdown` and write `<out_dir>/<name>.json` (via `to_jsonable`) and `.md`."""
+    print(markdown)
+    os.makedirs(out_dir, exist_ok=True)
+    with open(os.path.join(out_dir, f"{name}.json"), "w") as f:
+        json.dump(to_jsonable(result), f, indent=1)
+    with open(os.path.join(out_dir, f"{name}.md"), "w") as f:
+        f.write(markdown)

@@ -46,7 +46,6 @@ writes parity/results/float32_stats.{json,md}.
 import argparse
 import json
 import math
-import os
 import sys
 import time
 
@@ -57,7 +56,7 @@ from scipy import stats
 
 import jaxhighway
 from jaxhighway.constants import PERCEPTION_DISTANCE
-from parity.stat_report import to_jsonable, to_markdown
+from parity.stat_report import to_markdown, write_results
 from parity.stat_tests import (
     _f,
     chi2_homogeneity,
@@ -518,13 +517,7 @@ def main(argv=None) -> int:
     result["meta"]["command"] = "python -m parity.statistics " + " ".join(
         argv if argv is not None else sys.argv[1:]
     )
-    md = to_markdown(result)
-    print(md)
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "float32_stats.json"), "w") as f:
-        json.dump(to_jsonable(result), f, indent=1)
-    with open(os.path.join(args.out, "float32_stats.md"), "w") as f:
-        f.write(md)
+    write_results(args.out, "float32_stats", result, to_markdown(result))
     return 0
 
 
