@@ -7,11 +7,15 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxhighway.constants import DIAGONAL, LENGTH, WIDTH
+from jaxhighway.numerics import dot2
 from jaxhighway.types import Vehicles
+from jaxhighway.utils import divide
 
 
-def rect_corners(position: Array, heading: Array) -> Array:
+def rect_corners(position: Array, heading: Array, exact: bool = False) -> Array:
     """Corners (..., 4, 2) [m] of vehicle rectangles, in highway-env's polygon order.
+
+    `exact`: NumPy's rounding of the rotation matmul (see `jaxhighway.numerics`).
 
     Source: highway_env/vehicle/objects.py::RoadObject.polygon
     """
@@ -21,8 +25,8 @@ def rect_corners(position: Array, heading: Array) -> Array:
         dtype=position.dtype,
     )  # fmt: skip
     c, s = jnp.cos(heading)[..., None], jnp.sin(heading)[..., None]
-    x = c * local[:, 0] + -s * local[:, 1] + position[..., 0:1]
-    y = s * local[:, 0] + c * local[:, 1] + position[..., 1:2]
+    x = dot2(c, -s, local[:, 0], local[:, 1], exact) + position[..., 0:1]
+    y = dot2(s, c, local[:, 0], local[:, 1], exact) + position[..., 1:2]
     return jnp.stack([x, y], axis=-1)
 
 
@@ -31,7 +35,7 @@ def _interval_distance(min_a, max_a, min_b, max_b):
 
 
 def polygons_intersecting(
-    a: Array, b: Array, displacement_a: Array, displacement_b: Array
+    a: Array, b: Array, displacement_a: Array, displacement_b: Array, exact: bool = False
 ) -> tuple[Array, Array, Array]:
     """Separating-axis test of two rectangles, with A swept by its displacement.
 
@@ -43,6 +47,7 @@ def polygons_intersecting(
     Args:
         a, b: (..., 4, 2) corners [m].
         displacement_a, displacement_b: (..., 2) displacements over the frame [m].
+        exact: NumPy's rounding of the `np.dot`s (see `jaxhighway.numerics`).
 
     Returns:
         (intersecting, will_intersect, translation): (...,) bool, (...,) bool and the
@@ -56,22 +61,19 @@ def polygons_intersecting(
     normal = jnp.stack(
         [-edges_to[..., 1] + edges_from[..., 1], edges_to[..., 0] - edges_from[..., 0]], -1
     )
-    normal = (
-        normal
-        / jnp.sqrt(normal[..., 0] * normal[..., 0] + normal[..., 1] * normal[..., 1])[..., None]
-    )
-    # (..., 8 axes, 4 corners) projections.
-    proj_a = (
-        a[..., None, :, 0] * normal[..., :, None, 0] + a[..., None, :, 1] * normal[..., :, None, 1]
-    )
-    proj_b = (
-        b[..., None, :, 0] * normal[..., :, None, 0] + b[..., None, :, 1] * normal[..., :, None, 1]
-    )
+    nx, ny = normal[..., 0], normal[..., 1]
+    normal = divide(normal, jnp.sqrt(dot2(nx, ny, nx, ny, exact))[..., None])
+
+    def project(corners, axes):  # (..., 8 axes, 4 corners)
+        c, n = corners[..., None, :, :], axes[..., :, None, :]
+        return dot2(c[..., 0], c[..., 1], n[..., 0], n[..., 1], exact)
+
+    proj_a, proj_b = project(a, normal), project(b, normal)
     min_a, max_a = proj_a.min(-1), proj_a.max(-1)
     min_b, max_b = proj_b.min(-1), proj_b.max(-1)
     intersecting = ~jnp.any(_interval_distance(min_a, max_a, min_b, max_b) > 0, axis=-1)
     rel = (displacement_a - displacement_b)[..., None, :]
-    vp = normal[..., 0] * rel[..., 0] + normal[..., 1] * rel[..., 1]
+    vp = dot2(normal[..., 0], normal[..., 1], rel[..., 0], rel[..., 1], exact)
     min_a = jnp.where(vp < 0, min_a + vp, min_a)
     max_a = jnp.where(vp < 0, max_a, max_a + vp)
     distance = jnp.abs(_interval_distance(min_a, max_a, min_b, max_b))
@@ -82,7 +84,7 @@ def polygons_intersecting(
     center = (((a[..., 0, :] + a[..., 1, :]) + a[..., 2, :]) + a[..., 3, :]) / 4 - (
         ((b[..., 0, :] + b[..., 1, :]) + b[..., 2, :]) + b[..., 3, :]
     ) / 4
-    toward_a = (center[..., 0] * axis[..., 0] + center[..., 1] * axis[..., 1]) > 0
+    toward_a = dot2(center[..., 0], center[..., 1], axis[..., 0], axis[..., 1], exact) > 0
     axis = jnp.where(toward_a[..., None], axis, -axis)
     translation = jnp.where(will_intersect[..., None], min_distance[..., None] * axis, 0.0)
     return intersecting, will_intersect, translation
@@ -90,7 +92,12 @@ def polygons_intersecting(
 
 @jax.named_scope("collisions.handle_collisions")
 def handle_collisions(
-    vehicles: Vehicles, order: Array, dt: float, window: int, max_pairs: int
+    vehicles: Vehicles,
+    order: Array,
+    dt: float,
+    window: int,
+    max_pairs: int,
+    exact: bool = False,
 ) -> tuple[Vehicles, Array]:
     """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
 
@@ -106,6 +113,7 @@ def handle_collisions(
         dt: integration step [s].
         window: static number of x-order successors paired with each vehicle.
         max_pairs: static bound on SAT tests per frame.
+        exact: NumPy's rounding (see `jaxhighway.numerics`).
 
     Returns:
         (vehicles with `crashed`, `impact`, `has_impact` updated, overflow () bool).
@@ -131,7 +139,7 @@ def handle_collisions(
         other = shifted(order, k, -1)
         lower_first = order < other
         delta = shifted(sorted_pos, k, 0) - sorted_pos
-        dist = jnp.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
+        dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
         speed_lower = jnp.where(lower_first, sorted_speed, shifted(sorted_speed, k, 0))
         near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
         check = sorted_check | shifted(sorted_check, k, False)
@@ -158,9 +166,9 @@ def handle_collisions(
     k, p = pick // n + 1, pick % n
     a, b = order[p], order[jnp.minimum(p + k, n - 1)]
     pi, pj = jnp.minimum(a, b), jnp.maximum(a, b)
-    corners = rect_corners(v.position, v.heading)
+    corners = rect_corners(v.position, v.heading, exact)
     disp = v.velocity * dt
-    inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj])
+    inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj], exact)
     inter, will = inter & valid, will & valid
     # 3. Crashes are an OR; the impact of vehicle k comes from the last will-intersect
     # pair in loop order: the largest j > k if any, else the largest i < k.

@@ -11,16 +11,20 @@ from jaxhighway.constants import (
     LENGTH,
     MAX_STEERING_ANGLE,
 )
+from jaxhighway.numerics import arcsin, arctan, tan
 from jaxhighway.road import local_coordinates
-from jaxhighway.utils import not_zero, wrap_to_pi
+from jaxhighway.utils import divide, not_zero, wrap_to_pi
 
 
-def steering_control(position: Array, heading: Array, speed: Array, target_lane: Array) -> Array:
+def steering_control(
+    position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool = False
+) -> Array:
     """Steering angle [rad] that tracks the centre of `target_lane`, clipped to +-pi/3.
 
     Args:
         position: (..., 2) [m]; heading, speed: (...,) [rad], [m/s].
         target_lane: (...,) int lane ids.
+        exact: NumPy's transcendentals (see `jaxhighway.numerics`).
 
     Source: highway_env/vehicle/controller.py::ControlledVehicle.steering_control
     """
@@ -28,11 +32,11 @@ def steering_control(position: Array, heading: Array, speed: Array, target_lane:
     # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
     lane_future_heading = 0.0
     lateral_speed_command = -KP_LATERAL * r
-    heading_command = jnp.arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1))
+    heading_command = arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1), exact)
     heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
     heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
-    slip_angle = jnp.arcsin(jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1))
-    steering_angle = jnp.arctan(2 * jnp.tan(slip_angle))
+    slip_angle = arcsin(jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1), exact)
+    steering_angle = arctan(2 * tan(slip_angle, exact), exact)
     return jnp.clip(steering_angle, -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
 
 
@@ -54,5 +58,5 @@ def speed_to_index(speed: Array, target_speeds: Array) -> Array:
     Source: highway_env/vehicle/controller.py::MDPVehicle.speed_to_index
     """
     n = target_speeds.shape[-1]
-    x = (speed - target_speeds[0]) / (target_speeds[-1] - target_speeds[0])
+    x = divide(speed - target_speeds[0], target_speeds[-1] - target_speeds[0])
     return jnp.clip(jnp.round(x * (n - 1)), 0, n - 1).astype(jnp.int32)

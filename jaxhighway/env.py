@@ -39,6 +39,8 @@ class HighwayEnv:
     - The episode ends when agent 0 terminates (highway-env), or any/all agents with
       `multi_agent_termination`, or at the time limit; `step` then auto-resets and puts
       the last observation in `info["final_observation"]`.
+    - With `bit_exact=True` (see `jaxhighway.make`), float64 runs round every operation
+      as highway-env's NumPy code does.
 
     Example:
         >>> env, params = jaxhighway.make("highway-v0")
@@ -47,10 +49,17 @@ class HighwayEnv:
         ...     jax.random.key(1), state, 1, params)
     """
 
-    def __init__(self, config: EnvConfig, resolved: dict[str, Any], checked: bool = False):
+    def __init__(
+        self,
+        config: EnvConfig,
+        resolved: dict[str, Any],
+        checked: bool = False,
+        bit_exact: bool = False,
+    ):
         self.env_config = config
         self.config = resolved
         self.checked = checked
+        self.bit_exact = bit_exact
         self.controlled = np.asarray(config.controlled_index, np.int32)
         # Bounds of the collision broad phase (exceeding them is reported, see
         # `collisions.handle_collisions`).
@@ -64,7 +73,13 @@ class HighwayEnv:
         )
 
     def _key(self):
-        return (self.env_config, self.checked, self.collision_window, self.max_collision_pairs)
+        return (
+            self.env_config,
+            self.checked,
+            self.bit_exact,
+            self.collision_window,
+            self.max_collision_pairs,
+        )
 
     def __hash__(self) -> int:
         # Equal configs share jit caches (`self` is a static argument).
@@ -109,28 +124,29 @@ class HighwayEnv:
 
     def observe(self, state: EnvState) -> Array:
         """Kinematics observation of every agent (no agent axis in single-agent mode)."""
-        obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None))(
-            state.vehicles, jnp.asarray(self.controlled), self.env_config
+        obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
+            state.vehicles, jnp.asarray(self.controlled), self.env_config, self.bit_exact
         )
         return obs if self.multi_agent else obs[0]
 
     def _simulate(self, vehicles: Vehicles, params: EnvParams) -> tuple[Vehicles, Array]:
         c = self.env_config
         dt = c.dt
+        exact = self.bit_exact
 
         def frame(carry, _):
             v, order = carry
             index = neighbour_index(v.position, order, c.lanes_count)
             # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
-            v, idm_acc = idm_act(v, index, params, c.lanes_count)
-            steering = steering_control(v.position, v.heading, v.speed, v.target_lane_index)
+            v, idm_acc = idm_act(v, index, params, c.lanes_count, exact)
+            steering = steering_control(v.position, v.heading, v.speed, v.target_lane_index, exact)
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, steering, acc, dt, c.lanes_count)
+            v = step_kinematics(v, steering, acc, dt, c.lanes_count, exact)
             order = resort(v.position[:, 0], order)
             v, overflow = handle_collisions(
-                v, order, dt, self.collision_window, self.max_collision_pairs
+                v, order, dt, self.collision_window, self.max_collision_pairs, exact
             )
             return (v, order), overflow
 

@@ -4,13 +4,19 @@ and IDMVehicle.desired_gap (highway-env 1.12.1)."""
 import jax.numpy as jnp
 from jax import Array
 
+from jaxhighway.numerics import dot2, power
 from jaxhighway.params import EnvParams, IDMParams
 from jaxhighway.types import Vehicles
-from jaxhighway.utils import not_zero
+from jaxhighway.utils import divide, not_zero
 
 
 def desired_gap(
-    speed: Array, velocity: Array, direction: Array, front_velocity: Array, idm: IDMParams
+    speed: Array,
+    velocity: Array,
+    direction: Array,
+    front_velocity: Array,
+    idm: IDMParams,
+    exact: bool = False,
 ) -> Array:
     """Desired gap d* = d0 + v T + v dv / (2 sqrt(ab)) [m], with no max(0, .) clamp.
 
@@ -18,13 +24,14 @@ def desired_gap(
         speed: (...,) ego speed [m/s]; velocity, direction: (..., 2) ego velocity [m/s]
             and unit heading; front_velocity: (..., 2) front vehicle velocity [m/s].
         idm: IDM constants.
+        exact: NumPy's rounding of the `np.dot` (see `jaxhighway.numerics`).
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.desired_gap
     """
     ab = -idm.comfort_acc_max * idm.comfort_acc_min
     rel = velocity - front_velocity
-    dv = rel[..., 0] * direction[..., 0] + rel[..., 1] * direction[..., 1]
-    return idm.distance_wanted + speed * idm.time_wanted + speed * dv / (2 * jnp.sqrt(ab))
+    dv = dot2(rel[..., 0], rel[..., 1], direction[..., 0], direction[..., 1], exact)
+    return idm.distance_wanted + speed * idm.time_wanted + divide(speed * dv, 2 * jnp.sqrt(ab))
 
 
 # Columns of the per-vehicle table that IDM reads about egos and front vehicles.
@@ -45,12 +52,12 @@ def idm_table(vehicles: Vehicles, params: EnvParams) -> Array:
     return jnp.stack([v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s], -1)
 
 
-def free_road_term(ratio: Array, delta: Array, params: EnvParams) -> Array:
+def free_road_term(ratio: Array, delta: Array, params: EnvParams, exact: bool = False) -> Array:
     """a (1 - ratio^delta) [m/s2], the IDM acceleration without a front vehicle."""
-    return params.idm.comfort_acc_max * (1 - jnp.power(ratio, delta))
+    return params.idm.comfort_acc_max * (1 - power(ratio, delta, exact))
 
 
-def interaction_term(ego: Array, front: Array, params: EnvParams) -> Array:
+def interaction_term(ego: Array, front: Array, params: EnvParams, exact: bool = False) -> Array:
     """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows (..., 7)."""
     idm = params.idm
     gap = desired_gap(
@@ -59,6 +66,7 @@ def interaction_term(ego: Array, front: Array, params: EnvParams) -> Array:
         ego[..., COS : SIN + 1],
         front[..., VX : VY + 1],
         idm,
+        exact,
     )
     d = front[..., X] - ego[..., X]
     return idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
@@ -70,11 +78,17 @@ def rows(table: Array, slots: Array) -> Array:
 
 
 def acceleration(
-    free: Array, ego: Array, front: Array, has_ego: Array, has_front: Array, params: EnvParams
+    free: Array,
+    ego: Array,
+    front: Array,
+    has_ego: Array,
+    has_front: Array,
+    params: EnvParams,
+    exact: bool = False,
 ) -> Array:
     """IDM acceleration from a precomputed free-road term and ego/front rows (...,).
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
     """
-    acc = jnp.where(has_front, free - interaction_term(ego, front, params), free)
+    acc = jnp.where(has_front, free - interaction_term(ego, front, params, exact), free)
     return jnp.where(has_ego, acc, 0.0)

@@ -6,8 +6,10 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxhighway.constants import LENGTH, MAX_SPEED, MIN_SPEED
+from jaxhighway.numerics import arctan, tan
 from jaxhighway.road import closest_lane_index
 from jaxhighway.types import Vehicles
+from jaxhighway.utils import divide
 
 
 def clip_actions(
@@ -40,7 +42,12 @@ def clip_actions(
 
 @jax.named_scope("kinematics.step_kinematics")
 def step_kinematics(
-    vehicles: Vehicles, steering: Array, acceleration: Array, dt: float, lanes_count: int
+    vehicles: Vehicles,
+    steering: Array,
+    acceleration: Array,
+    dt: float,
+    lanes_count: int,
+    exact: bool = False,
 ) -> Vehicles:
     """One explicit-Euler step of every vehicle, then pending impacts and the lane update.
 
@@ -50,6 +57,7 @@ def step_kinematics(
         acceleration: (num_vehicles,) commanded acceleration [m/s2].
         dt: integration step [s].
         lanes_count: number of lanes (static).
+        exact: NumPy's transcendentals (see `jaxhighway.numerics`).
 
     Returns:
         The stepped vehicles (timer not included; see `step_timers`).
@@ -58,14 +66,14 @@ def step_kinematics(
     """
     v = vehicles
     steering, acceleration = clip_actions(v.speed, v.crashed, steering, acceleration)
-    beta = jnp.arctan(1 / 2 * jnp.tan(steering))
+    beta = arctan(1 / 2 * tan(steering, exact), exact)
     velocity = v.speed[:, None] * jnp.stack(
         [jnp.cos(v.heading + beta), jnp.sin(v.heading + beta)], axis=-1
     )
     position = v.position + velocity * dt
     position = jnp.where(v.has_impact[:, None], position + v.impact, position)
     crashed = v.crashed | v.has_impact
-    heading = v.heading + v.speed * jnp.sin(beta) / (LENGTH / 2) * dt
+    heading = v.heading + divide(v.speed * jnp.sin(beta), LENGTH / 2) * dt
     speed = v.speed + acceleration * dt
     return v.replace(
         position=position,

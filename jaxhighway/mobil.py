@@ -27,6 +27,7 @@ def mobil(
     candidate: tuple[Array, Array],
     old: tuple[Array, Array],
     params: EnvParams,
+    exact: bool = False,
 ) -> Array:
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
@@ -42,6 +43,7 @@ def mobil(
             candidate lanes, rows (..., num_vehicles, 7), exists (..., num_vehicles).
         old: the same on the current lane.
         params: env params.
+        exact: NumPy's rounding (see `jaxhighway.numerics`).
 
     Returns:
         (..., num_vehicles) bool.
@@ -51,16 +53,18 @@ def mobil(
     m = params.mobil
     (new_pre, has_new_pre), (new_fol, has_new_fol) = candidate
     (old_pre, has_old_pre), (old_fol, has_old_fol) = old
-    new_fol_free = free_road_term(new_fol[..., RATIO], delta, params)
-    old_fol_free = free_road_term(old_fol[..., RATIO], delta, params)
-    new_following_a = acceleration(new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre, params)
-    new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True, params)
+    new_fol_free = free_road_term(new_fol[..., RATIO], delta, params, exact)
+    old_fol_free = free_road_term(old_fol[..., RATIO], delta, params, exact)
+    new_following_a = acceleration(
+        new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre, params, exact
+    )
+    new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True, params, exact)
     safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
-    self_pred_a = acceleration(self_free, me, new_pre, True, has_new_pre, params)
-    self_a = acceleration(self_free, me, old_pre, True, has_old_pre, params)
-    old_following_a = acceleration(old_fol_free, old_fol, me, has_old_fol, True, params)
+    self_pred_a = acceleration(self_free, me, new_pre, True, has_new_pre, params, exact)
+    self_a = acceleration(self_free, me, old_pre, True, has_old_pre, params, exact)
+    old_following_a = acceleration(old_fol_free, old_fol, me, has_old_fol, True, params, exact)
     old_following_pred_a = acceleration(
-        old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre, params
+        old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre, params, exact
     )
     jerk = (
         self_pred_a
@@ -96,7 +100,11 @@ def chunk_of(mask: Array, start: Array, size: int) -> tuple[Array, Array]:
 
 
 def abort_lane_changes(
-    vehicles: Vehicles, mid_change: Array, started_target: Array, params: EnvParams
+    vehicles: Vehicles,
+    mid_change: Array,
+    started_target: Array,
+    params: EnvParams,
+    exact: bool = False,
 ) -> Array:
     """Which mid-change vehicles abort, resolving highway-env's sequential act loop.
 
@@ -114,6 +122,7 @@ def abort_lane_changes(
         started_target: (num_vehicles,) int, the post-act target of vehicles that are not
             mid-change (MOBIL result, or unchanged).
         params: env params.
+        exact: NumPy's rounding (see `jaxhighway.numerics`).
 
     Returns:
         (num_vehicles,) bool abort flags.
@@ -137,6 +146,7 @@ def abort_lane_changes(
             direction[who][:, None],
             velocity[None],
             params.idm,
+            exact,
         )
         target_i = target[who][:, None]
         pair = (slots[None, :] != who[:, None]) & (lane[None, :] != target_i) & (d > 0)
@@ -182,7 +192,11 @@ def abort_lane_changes(
 
 @jax.named_scope("mobil.idm_act")
 def idm_act(
-    vehicles: Vehicles, index: NeighbourIndex, params: EnvParams, lanes_count: int
+    vehicles: Vehicles,
+    index: NeighbourIndex,
+    params: EnvParams,
+    lanes_count: int,
+    exact: bool = False,
 ) -> tuple[Vehicles, Array]:
     """IDM/MOBIL decisions and the IDM acceleration of the traffic for one frame.
 
@@ -194,6 +208,7 @@ def idm_act(
         index: sorted view of the current positions.
         params: env params.
         lanes_count: number of lanes (static).
+        exact: NumPy's rounding (see `jaxhighway.numerics`).
 
     Returns:
         (vehicles with new targets and timers, acceleration (num_vehicles,) [m/s2] for
@@ -216,7 +231,7 @@ def idm_act(
     table = idm_table(v, params)
     front_rows, rear_rows = rows(table, front), rows(table, rear)  # (4, num_vehicles, 7)
     has_front, has_rear = front >= 0, rear >= 0
-    self_free = free_road_term(table[:, RATIO], v.delta, params)
+    self_free = free_road_term(table[:, RATIO], v.delta, params, exact)
 
     # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
@@ -230,6 +245,7 @@ def idm_act(
         ((front_rows[sides], has_front[sides]), (rear_rows[sides], has_rear[sides])),
         ((front_rows[1], has_front[1]), (rear_rows[1], has_rear[1])),
         params,
+        exact,
     )
     change = (
         fire
@@ -245,7 +261,7 @@ def idm_act(
     timer = jnp.where(fire, 0.0, v.timer)
 
     # 3. Mid-change abort rule, resolved in list order.
-    abort = abort_lane_changes(v, mid_change, new_target, params)
+    abort = abort_lane_changes(v, mid_change, new_target, params, exact)
     new_target = jnp.where(abort, lane, new_target)
 
     # 4. IDM on the current lane, and on the target lane while changing.
@@ -254,9 +270,9 @@ def idm_act(
         jnp.where(new_target == lane, 1, jnp.where(new_target < lane, 0, 2)),
     )  # fmt: skip
     pick = jnp.arange(v.speed.shape[0])
-    acc = acceleration(self_free, table, front_rows[1], True, has_front[1], params)
+    acc = acceleration(self_free, table, front_rows[1], True, has_front[1], params, exact)
     acc_target = acceleration(
-        self_free, table, front_rows[which, pick], True, has_front[which, pick], params
+        self_free, table, front_rows[which, pick], True, has_front[which, pick], params, exact
     )
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)

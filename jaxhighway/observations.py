@@ -6,6 +6,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxhighway.constants import LANE_WIDTH, LENGTH, MAX_SPEED, PERCEPTION_DISTANCE
+from jaxhighway.numerics import dot2
 from jaxhighway.params import EnvConfig
 from jaxhighway.road import local_coordinates
 from jaxhighway.types import Vehicles
@@ -61,7 +62,9 @@ def features_range(config: EnvConfig) -> dict[str, tuple[float, float]]:
 
 
 @jax.named_scope("observations.observe_kinematics")
-def observe_kinematics(vehicles: Vehicles, observer: Array, config: EnvConfig) -> Array:
+def observe_kinematics(
+    vehicles: Vehicles, observer: Array, config: EnvConfig, exact: bool = False
+) -> Array:
     """Kinematics observation of one observer, (obs_vehicles, num_features) float32.
 
     Row 0 is the observer in absolute coordinates; then up to obs_vehicles - 1 vehicles
@@ -73,6 +76,7 @@ def observe_kinematics(vehicles: Vehicles, observer: Array, config: EnvConfig) -
         vehicles: the state.
         observer: () int slot of the observing vehicle.
         config: static config.
+        exact: NumPy's rounding of the distance (see `jaxhighway.numerics`).
 
     Source: highway_env/envs/common/observation.py::KinematicObservation.observe
     """
@@ -83,7 +87,7 @@ def observe_kinematics(vehicles: Vehicles, observer: Array, config: EnvConfig) -
     me = feats[observer]
     # 1. Close vehicles in highway-env's order.
     delta = vehicles.position - vehicles.position[observer]
-    dist = jnp.sqrt(delta[:, 0] * delta[:, 0] + delta[:, 1] * delta[:, 1])
+    dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
     dx = delta[:, 0]
     close = (dist < PERCEPTION_DISTANCE) & (jnp.arange(n) != observer)
     if not config.see_behind:

@@ -2,12 +2,18 @@
 
 from typing import Any
 
+import jax
+
 from jaxhighway.env import HighwayEnv
+from jaxhighway.numerics import BIT_EXACT_XLA_FLAG, fma_contraction_off
 from jaxhighway.params import EnvParams, build, resolve_config
 
 
 def make(
-    env_id: str, config: dict[str, Any] | None = None, checked: bool = False
+    env_id: str,
+    config: dict[str, Any] | None = None,
+    checked: bool = False,
+    bit_exact: bool = False,
 ) -> tuple[HighwayEnv, EnvParams]:
     """Create an environment and its default parameters.
 
@@ -17,14 +23,41 @@ def make(
             jaxhighway's `multi_agent_termination` ("agent_0", "any", "all").
         checked: if True, `env.step` raises on out-of-range actions and on collision
             pair overflow (slower; for debugging).
+        bit_exact: if True, compute as highway-env's NumPy code rounds, so that float64
+            trajectories equal highway-env's bit for bit (`jaxhighway.numerics`): NumPy
+            transcendentals through host callbacks and FMA-free arithmetic. Needs float64
+            (`jax_enable_x64`), the CPU backend and a process started with
+            `XLA_FLAGS=--xla_cpu_max_isa=AVX`; several times slower. For parity checks.
 
     Returns:
         (env, params): `params` is a pytree that can be changed or vmapped.
 
     Raises:
-        ValueError: unknown id or key, or a value outside its allowed range.
+        ValueError: unknown id or key, a value outside its allowed range, or
+            `bit_exact` without its requirements.
         NotImplementedError: an observation/action type or option not supported yet.
     """
     resolved = resolve_config(env_id, config)
+    if bit_exact:
+        check_bit_exact_supported()
     env_config, params = build(env_id, resolved)
-    return HighwayEnv(env_config, resolved, checked=checked), params
+    return HighwayEnv(env_config, resolved, checked=checked, bit_exact=bit_exact), params
+
+
+def check_bit_exact_supported() -> None:
+    """Raise ValueError unless this process can run `bit_exact=True` envs."""
+    if not jax.config.jax_enable_x64:
+        raise ValueError(
+            "bit_exact=True needs float64: call "
+            'jax.config.update("jax_enable_x64", True) before creating any array'
+        )
+    if jax.default_backend() != "cpu":
+        raise ValueError(
+            f"bit_exact=True needs the CPU backend (default backend: {jax.default_backend()!r})"
+        )
+    if not fma_contraction_off():
+        raise ValueError(
+            "bit_exact=True needs XLA without FMA contraction: start the process with "
+            f"XLA_FLAGS={BIT_EXACT_XLA_FLAG} (XLA reads it once, before the first "
+            "computation)"
+        )

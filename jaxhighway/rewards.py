@@ -9,7 +9,7 @@ from jax import Array
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_on_road
 from jaxhighway.types import Vehicles
-from jaxhighway.utils import lmap
+from jaxhighway.utils import divide, lmap
 
 
 def reward_components(
@@ -30,7 +30,7 @@ def reward_components(
     dtype = v.speed.dtype
     return {
         "collision_reward": v.crashed[controlled].astype(dtype),
-        "right_lane_reward": lane.astype(dtype) / max(lanes_count - 1, 1),
+        "right_lane_reward": divide(lane.astype(dtype), max(lanes_count - 1, 1)),
         "high_speed_reward": jnp.clip(scaled_speed, 0, 1),
         "on_road_reward": is_on_road(v.position[controlled], v.lane_index[controlled]).astype(
             dtype

@@ -39,6 +39,19 @@ def lmap(v: Array, x: tuple, y: tuple) -> Array:
     return y[0] + num / den
 
 
+def divide(x: Array, y: Array | float) -> Array:
+    """x / y with IEEE division, for a divisor y that is a constant or a scalar.
+
+    XLA turns a division by a constant or by a broadcast scalar into a multiply by its
+    rounded reciprocal, which differs from NumPy's x / y in the last bit for 35-50% of
+    inputs. As in `lmap`, the divisor is made elementwise through `x * 0` (finite x) and
+    hidden behind an optimisation barrier, so that neither XLA nor `vmap` can see that
+    it is a broadcast.
+    """
+    x = jnp.asarray(x)
+    return x / jax.lax.optimization_barrier(x * 0 + y)
+
+
 def not_zero(x: Array, eps: float = 1e-2) -> Array:
     """`x` if |x| > eps, else +eps (x >= 0) or -eps (x < 0).
 

@@ -6,6 +6,10 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --seeds 20
     python -m parity --suite highway-v0 multi-agent --seeds 200 --out parity/results
     python -m parity --config my_config.json --env-id highway-v0 --seeds 50
+    python -m parity --bit-exact --seeds 200
+
+With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
+and the table's errors should all read 0.
 """
 
 import argparse
@@ -15,6 +19,13 @@ import sys
 import time
 
 import jax
+
+from jaxhighway.numerics import BIT_EXACT_XLA_FLAG
+
+BIT_EXACT = "--bit-exact" in sys.argv[1:]
+if BIT_EXACT:
+    # Read by XLA when the backend starts (first computation), so set before that.
+    os.environ["XLA_FLAGS"] = os.environ.get("XLA_FLAGS", "") + " " + BIT_EXACT_XLA_FLAG
 
 # Decided before any array exists: jax_enable_x64 cannot change afterwards.
 jax.config.update("jax_enable_x64", "--float32" not in sys.argv[1:])
@@ -50,7 +61,15 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
     start = time.time()
     for i, seed in enumerate(range(seed0, seed0 + seeds)):
         results.append(
-            run_episode(env_id, config, seed, policy, until_truncated=until_truncated, **TOLERANCES)
+            run_episode(
+                env_id,
+                config,
+                seed,
+                policy,
+                until_truncated=until_truncated,
+                bit_exact=BIT_EXACT,
+                **TOLERANCES,
+            )
         )
         r = results[-1]
         status = "ok" if r.first_divergence is None else f"DIVERGED at step {r.first_divergence}"
@@ -62,8 +81,9 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
                 print(f"      {m}", flush=True)
     diverged = [r for r in results if r.first_divergence is not None]
     row = {
-        "config": name,
+        "config": name + (" (bit-exact)" if BIT_EXACT else ""),
         "dtype": str(jax.dtypes.canonicalize_dtype(float)),
+        "bit_exact": BIT_EXACT,
         "env_id": env_id,
         "policy": policy,
         "seeds": seeds,
@@ -75,6 +95,10 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
             for f in ("position", "speed", "heading", "obs", "reward")
         },
         "over_tolerance_seeds": [r.seed for r in results if r.first_over_tolerance is not None],
+        # Every compared field equal to the bit at every step.
+        "bit_identical_seeds": sum(
+            r.first_divergence is None and not any(r.max_errors.values()) for r in results
+        ),
         "diverged_seeds": [r.seed for r in diverged],
         "first_divergence_steps": [r.first_divergence for r in diverged],
     }
@@ -85,9 +109,9 @@ def to_markdown(rows):
     head = (
         "| config | policy | seeds | steps | crashes | max pos err [m] | max speed err | "
         "max heading err | max obs err | max reward err | seeds over tol | "
-        "discrete divergences | first divergence |"
+        "discrete divergences | first divergence | bit-identical seeds |"
     )
-    lines = [head, "|" + "---|" * 13]
+    lines = [head, "|" + "---|" * 14]
     for r in rows:
         lines.append(
             f"| {r['config']} | {r['policy']} | {r['seeds']} | {r['steps']} | "
@@ -95,7 +119,7 @@ def to_markdown(rows):
             f"{r['max_speed_error']:.1e} | {r['max_heading_error']:.1e} | "
             f"{r['max_obs_error']:.1e} | {r['max_reward_error']:.1e} | "
             f"{len(r['over_tolerance_seeds'])} | {len(r['diverged_seeds'])} | "
-            f"{r['first_divergence_steps'] or '-'} |"
+            f"{r['first_divergence_steps'] or '-'} | {r['bit_identical_seeds']} |"
         )
     return "\n".join(lines)
 
@@ -129,12 +153,20 @@ def main(argv=None):
     p.add_argument(
         "--float32", action="store_true", help="run jaxhighway in float32 (default float64)"
     )
+    p.add_argument(
+        "--bit-exact",
+        action="store_true",
+        help="float64 with NumPy's rounding (jaxhighway.make(..., bit_exact=True))",
+    )
     args = p.parse_args(argv)
+    if args.bit_exact and args.float32:
+        p.error("--bit-exact needs float64; drop --float32")
     configs = [(n, *SUITE[n]) for n in args.suite]
     if args.config:
         with open(args.config) as f:
             configs.append((os.path.basename(args.config), args.env_id, json.load(f)))
     rows = []
+    os.makedirs(args.out, exist_ok=True)
     for name, env_id, config in configs:
         for policy in args.policy:
             print(f"{name} ({policy}): {env_id} {config}", flush=True)
@@ -143,13 +175,13 @@ def main(argv=None):
                     name, env_id, config, args.seeds, policy, args.seed0, args.until_truncated
                 )
             )
-    table = to_markdown(rows)
+            # Rewritten after every row, so that a long run keeps what it has measured.
+            table = to_markdown(rows)
+            with open(os.path.join(args.out, "parity.json"), "w") as f:
+                json.dump(rows, f, indent=1)
+            with open(os.path.join(args.out, "parity.md"), "w") as f:
+                f.write(table + "\n")
     print(table)
-    os.makedirs(args.out, exist_ok=True)
-    with open(os.path.join(args.out, "parity.json"), "w") as f:
-        json.dump(rows, f, indent=1)
-    with open(os.path.join(args.out, "parity.md"), "w") as f:
-        f.write(table + "\n")
     return 1 if any(r["diverged_seeds"] for r in rows) else 0
 
 

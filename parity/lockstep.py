@@ -77,6 +77,7 @@ def run_episode(
     atol_reward: float = 1e-9,
     until_truncated: bool = False,
     obs_reward_stop: bool = True,
+    bit_exact: bool = False,
 ) -> EpisodeResult:
     """Reset highway-env with `seed`, mirror it in jaxhighway, and step both to the end.
 
@@ -87,14 +88,15 @@ def run_episode(
     highway-env's episode (with `until_truncated`, it keeps stepping after a crash until
     the time limit, as highway-env allows). With `obs_reward_stop=False` (float32 runs),
     observation and reward errors above tolerance count as drift, like positions, and
-    only discrete events stop the run.
+    only discrete events stop the run. `bit_exact` builds the jaxhighway env with
+    `jaxhighway.make(..., bit_exact=True)` (the process needs its XLA flag).
     """
     import gymnasium as gym
     import highway_env  # noqa: F401  (registers the envs)
 
     hw = gym.make(env_id, config=config or {})
     hw.reset(seed=seed)
-    env, params, state = from_highway_env(hw)
+    env, params, state = from_highway_env(hw, bit_exact=bit_exact)
     step_fn = _jitted_step(env)
     act = make_policy(policy, env.num_agents, env.env_config.multi_agent_action)
     rng = np.random.default_rng(seed)

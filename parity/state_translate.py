@@ -72,8 +72,12 @@ def state_from_highway_env(hw_env: Any) -> EnvState:
     )
 
 
-def from_highway_env(hw_env: Any, checked: bool = False) -> tuple[HighwayEnv, EnvParams, EnvState]:
+def from_highway_env(
+    hw_env: Any, checked: bool = False, bit_exact: bool = False
+) -> tuple[HighwayEnv, EnvParams, EnvState]:
     """Build the jaxhighway env, params and state that mirror a highway-env env.
+
+    `checked` and `bit_exact` are passed to `jaxhighway.make`.
 
     Works after `reset` or mid-episode. Vehicles are in `road.vehicles` order, so
     `env.step_env(key, state, action, params)` and `hw_env.step(action)` describe the
@@ -84,7 +88,9 @@ def from_highway_env(hw_env: Any, checked: bool = False) -> tuple[HighwayEnv, En
             layout puts them (interleaved creation order).
     """
     u = hw_env.unwrapped
-    env, params = jaxhighway.make(env_id_of(hw_env), user_config(hw_env), checked=checked)
+    env, params = jaxhighway.make(
+        env_id_of(hw_env), user_config(hw_env), checked=checked, bit_exact=bit_exact
+    )
     slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
     if tuple(slots) != tuple(env.controlled):
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")

@@ -1,0 +1,118 @@
+"""NumPy's float64 rounding, for bit-exact parity with highway-env.
+
+highway-env computes with NumPy on float64 scalars. XLA rounds a few operations
+differently: its tan, arctan, arcsin and pow differ from NumPy's in the last bit for
+0.1-25% of inputs, and on CPUs with FMA it contracts `a * b + c` into one rounding where
+NumPy rounds twice. NumPy itself fuses in one place: a 2-vector `np.dot` (OpenBLAS's
+`ddot`) is `fma(x1, y1, x0 * y0)`. Each function here takes `exact`: False gives XLA's
+own (fast) operation, True NumPy's result bit for bit:
+
+- transcendentals are computed by NumPy through `jax.pure_callback` (a host round trip
+  per call; batched under `vmap`);
+- `dot2` uses an error-free emulation of the fused multiply-add, which is exact only
+  while XLA itself does not contract multiply-adds: the process must start with
+  `XLA_FLAGS=--xla_cpu_max_isa=AVX` (CPUs without FMA), see `fma_contraction_off`.
+
+`HighwayEnv` passes `exact=bit_exact` (`jaxhighway.make(..., bit_exact=True)`).
+"""
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import Array
+
+BIT_EXACT_XLA_FLAG = "--xla_cpu_max_isa=AVX"
+
+# Veltkamp's splitter for float64: 2^27 + 1.
+_SPLITTER = 134217729.0
+
+
+def _numpy_elementwise(np_fn, *args: Array) -> Array:
+    args = jnp.broadcast_arrays(*[jnp.asarray(a) for a in args])
+    dtype = args[0].dtype
+
+    def host(*xs):
+        return np.asarray(np_fn(*xs), dtype)
+
+    return jax.pure_callback(
+        host, jax.ShapeDtypeStruct(args[0].shape, dtype), *args, vmap_method="broadcast_all"
+    )
+
+
+def tan(x: Array, exact: bool = False) -> Array:
+    """tan(x), NumPy's float64 result when `exact`."""
+    return _numpy_elementwise(np.tan, x) if exact else jnp.tan(x)
+
+
+def arctan(x: Array, exact: bool = False) -> Array:
+    """arctan(x), NumPy's float64 result when `exact`."""
+    return _numpy_elementwise(np.arctan, x) if exact else jnp.arctan(x)
+
+
+def arcsin(x: Array, exact: bool = False) -> Array:
+    """arcsin(x), NumPy's float64 result when `exact`."""
+    return _numpy_elementwise(np.arcsin, x) if exact else jnp.arcsin(x)
+
+
+def power(x: Array, y: Array, exact: bool = False) -> Array:
+    """x ** y for a float exponent, NumPy's float64 result when `exact`."""
+    return _numpy_elementwise(np.power, x, y) if exact else jnp.power(x, y)
+
+
+def _two_product(a: Array, b: Array) -> tuple[Array, Array]:
+    """(p, e) with p = fl(a b) and p + e = a b exactly (Dekker; no FMA, no overflow)."""
+    p = a * b
+    t = _SPLITTER * a
+    a_hi = t - (t - a)
+    a_lo = a - a_hi
+    t = _SPLITTER * b
+    b_hi = t - (t - b)
+    b_lo = b - b_hi
+    e = ((a_hi * b_hi - p) + a_hi * b_lo + a_lo * b_hi) + a_lo * b_lo
+    return p, e
+
+
+def _two_sum(a: Array, b: Array) -> tuple[Array, Array]:
+    """(s, e) with s = fl(a + b) and s + e = a + b exactly (Knuth)."""
+    s = a + b
+    bb = s - a
+    e = (a - (s - bb)) + (b - bb)
+    return s, e
+
+
+def fma(a: Array, b: Array, c: Array) -> Array:
+    """a b + c rounded once, emulated without an FMA instruction.
+
+    The product and the sum are split exactly into double-doubles; the one final
+    rounding can differ from a true FMA only when the discarded low part sits within
+    ~2^-53 of a rounding tie (never seen in the 10^6-sample test). Exact only while
+    XLA does not contract multiply-adds itself (see `fma_contraction_off`).
+    """
+    p, e = _two_product(a, b)
+    s, t = _two_sum(c, p)
+    return s + (t + e)
+
+
+def dot2(x0: Array, x1: Array, y0: Array, y1: Array, exact: bool = False) -> Array:
+    """x0 y0 + x1 y1; with `exact`, NumPy's `np.dot` of 2-vectors, fma(x1, y1, x0 y0)."""
+    if exact:
+        return fma(x1, y1, x0 * y0)
+    return x0 * y0 + x1 * y1
+
+
+@functools.cache
+def fma_contraction_off() -> bool:
+    """True when this process's XLA rounds `a * b + c` twice, as NumPy does.
+
+    Probed on the default backend with inputs whose product is inexact:
+    (1 + 2^-30)(1 - 2^-30) - 1 is -2^-60 fused and 0 rounded twice. XLA reads
+    `XLA_FLAGS` once, when the backend starts, so the flag must be set before JAX
+    first runs anything.
+    """
+    u = 2.0**-30
+    a = jnp.asarray([1 + u], jnp.float64)
+    b = jnp.asarray([1 - u], jnp.float64)
+    c = jnp.asarray([-1.0], jnp.float64)
+    return float(jax.jit(lambda a, b, c: a * b + c)(a, b, c)[0]) == 0.0
