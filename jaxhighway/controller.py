@@ -11,7 +11,7 @@ from jaxhighway.constants import (
     LENGTH,
     MAX_STEERING_ANGLE,
 )
-from jaxhighway.numerics import arcsin, arctan, tan
+from jaxhighway.numerics import arcsin, elementwise
 from jaxhighway.road import local_coordinates
 from jaxhighway.utils import divide, not_zero, wrap_to_pi
 
@@ -35,8 +35,11 @@ def steering_control(
     heading_command = arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1), exact)
     heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
     heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
-    slip_angle = arcsin(jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1), exact)
-    steering_angle = arctan(2 * tan(slip_angle, exact), exact)
+    slip_sine = jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
+    # slip angle = arcsin(slip_sine); steering angle = arctan(2 tan(slip angle)).
+    steering_angle = elementwise(
+        lambda xp, x: xp.arctan(2 * xp.tan(xp.arcsin(x))), slip_sine, exact=exact
+    )
     return jnp.clip(steering_angle, -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
 
 

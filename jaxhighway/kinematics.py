@@ -6,7 +6,7 @@ import jax.numpy as jnp
 from jax import Array
 
 from jaxhighway.constants import LENGTH, MAX_SPEED, MIN_SPEED
-from jaxhighway.numerics import arctan, tan
+from jaxhighway.numerics import elementwise
 from jaxhighway.road import closest_lane_index
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import divide
@@ -66,7 +66,7 @@ def step_kinematics(
     """
     v = vehicles
     steering, acceleration = clip_actions(v.speed, v.crashed, steering, acceleration)
-    beta = arctan(1 / 2 * tan(steering, exact), exact)
+    beta = elementwise(lambda xp, s: xp.arctan(1 / 2 * xp.tan(s)), steering, exact=exact)
     velocity = v.speed[:, None] * jnp.stack(
         [jnp.cos(v.heading + beta), jnp.sin(v.heading + beta)], axis=-1
     )

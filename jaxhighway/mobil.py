@@ -22,8 +22,7 @@ from jaxhighway.types import Vehicles
 
 def mobil(
     me: Array,
-    self_free: Array,
-    delta: Array,
+    free: tuple[Array, Array, Array],
     candidate: tuple[Array, Array],
     old: tuple[Array, Array],
     params: EnvParams,
@@ -31,14 +30,16 @@ def mobil(
 ) -> Array:
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
-    Every predicted acceleration uses the deciding vehicle's exponent `delta`.
+    Every predicted acceleration uses the deciding vehicle's exponent `delta`, so the
+    free-road terms of its followers are computed with it (`idm.free_road_term`).
     Neighbours are given as IDM rows (see `idm.idm_table`) with an existence mask;
     leading axes (e.g. a stack of candidate sides) broadcast.
 
     Args:
         me: (..., num_vehicles, 7) rows of the deciding vehicles.
-        self_free: (num_vehicles,) free-road term of each deciding vehicle.
-        delta: (num_vehicles,) IDM exponents of the deciding vehicles.
+        free: free-road terms with the deciding vehicle's `delta` of (the deciding
+            vehicle (num_vehicles,), its new follower (..., num_vehicles), its old
+            follower (..., num_vehicles)).
         candidate: ((rows, exists) of the front, (rows, exists) of the rear) on the
             candidate lanes, rows (..., num_vehicles, 7), exists (..., num_vehicles).
         old: the same on the current lane.
@@ -53,8 +54,7 @@ def mobil(
     m = params.mobil
     (new_pre, has_new_pre), (new_fol, has_new_fol) = candidate
     (old_pre, has_old_pre), (old_fol, has_old_fol) = old
-    new_fol_free = free_road_term(new_fol[..., RATIO], delta, params, exact)
-    old_fol_free = free_road_term(old_fol[..., RATIO], delta, params, exact)
+    self_free, new_fol_free, old_fol_free = free
     new_following_a = acceleration(
         new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre, params, exact
     )
@@ -231,7 +231,11 @@ def idm_act(
     table = idm_table(v, params)
     front_rows, rear_rows = rows(table, front), rows(table, rear)  # (4, num_vehicles, 7)
     has_front, has_rear = front >= 0, rear >= 0
-    self_free = free_road_term(table[:, RATIO], v.delta, params, exact)
+    # Free-road terms of each vehicle and of its followers on the left, right and current
+    # lanes (for MOBIL), all with the vehicle's own exponent, in one evaluation.
+    ratios = jnp.stack([table[:, RATIO], *(rear_rows[k][:, RATIO] for k in (0, 2, 1))])
+    free = free_road_term(ratios, v.delta, params, exact)
+    self_free = free[0]
 
     # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
@@ -240,8 +244,7 @@ def idm_act(
     s, r = local_coordinates(v.position[None], candidate)
     recommended = mobil(
         table[None],
-        self_free,
-        v.delta,
+        (self_free, free[1:3], free[3]),
         ((front_rows[sides], has_front[sides]), (rear_rows[sides], has_rear[sides])),
         ((front_rows[1], has_front[1]), (rear_rows[1], has_rear[1])),
         params,

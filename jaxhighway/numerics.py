@@ -31,34 +31,52 @@ _SPLITTER = 134217729.0
 
 def _numpy_elementwise(np_fn, *args: Array) -> Array:
     args = jnp.broadcast_arrays(*[jnp.asarray(a) for a in args])
-    dtype = args[0].dtype
+    shape, dtype = args[0].shape, args[0].dtype
+    if dtype != jnp.float64:
+        return jax.pure_callback(
+            lambda *xs: np.asarray(np_fn(*xs), dtype),
+            jax.ShapeDtypeStruct(shape, dtype),
+            *args,
+            vmap_method="broadcast_all",
+        )
 
+    # float64 values travel as uint32 pairs both ways: JAX converts a callback's inputs
+    # and outputs on XLA's thread, where a thread-local `jax.enable_x64` context is not
+    # in effect, and would cut float64 to float32.
     def host(*xs):
-        return np.asarray(np_fn(*xs), dtype)
+        xs = [np.ascontiguousarray(x).view(np.float64)[..., 0] for x in xs]
+        out = np.ascontiguousarray(np_fn(*xs), np.float64)
+        return out.view(np.uint32).reshape(*out.shape, 2)
 
-    return jax.pure_callback(
-        host, jax.ShapeDtypeStruct(args[0].shape, dtype), *args, vmap_method="broadcast_all"
+    bits = jax.pure_callback(
+        host,
+        jax.ShapeDtypeStruct((*shape, 2), jnp.uint32),
+        *[jax.lax.bitcast_convert_type(a, jnp.uint32) for a in args],
+        vmap_method="broadcast_all",
     )
+    return jax.lax.bitcast_convert_type(bits, jnp.float64)
 
 
-def tan(x: Array, exact: bool = False) -> Array:
-    """tan(x), NumPy's float64 result when `exact`."""
-    return _numpy_elementwise(np.tan, x) if exact else jnp.tan(x)
+def elementwise(fn, *args: Array, exact: bool = False) -> Array:
+    """`fn(xp, *args)`, an elementwise formula written against an array namespace `xp`.
 
-
-def arctan(x: Array, exact: bool = False) -> Array:
-    """arctan(x), NumPy's float64 result when `exact`."""
-    return _numpy_elementwise(np.arctan, x) if exact else jnp.arctan(x)
+    `xp` is `jax.numpy`, or with `exact` NumPy, evaluated on the host in one
+    `pure_callback` (so a chain such as `arctan(2 tan(arcsin(x)))` costs one round trip
+    and rounds exactly as highway-env's NumPy expression).
+    """
+    if exact:
+        return _numpy_elementwise(lambda *xs: fn(np, *xs), *args)
+    return fn(jnp, *args)
 
 
 def arcsin(x: Array, exact: bool = False) -> Array:
     """arcsin(x), NumPy's float64 result when `exact`."""
-    return _numpy_elementwise(np.arcsin, x) if exact else jnp.arcsin(x)
+    return elementwise(lambda xp, x: xp.arcsin(x), x, exact=exact)
 
 
 def power(x: Array, y: Array, exact: bool = False) -> Array:
     """x ** y for a float exponent, NumPy's float64 result when `exact`."""
-    return _numpy_elementwise(np.power, x, y) if exact else jnp.power(x, y)
+    return elementwise(lambda xp, x, y: xp.power(x, y), x, y, exact=exact)
 
 
 def _two_product(a: Array, b: Array) -> tuple[Array, Array]:

@@ -260,9 +260,13 @@ def jh_mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params):
     def rows(slots):
         return idm.rows(table, slots), slots >= 0
 
+    def follower_free(slots):
+        return idm.free_road_term(idm.rows(table, slots)[..., idm.RATIO], vehicles.delta, params)
+
+    free = (self_free, follower_free(cand_rear), follower_free(old_rear))
     return mb.mobil(
-        table, self_free, vehicles.delta, (rows(cand_front), rows(cand_rear)),
-        (rows(old_front), rows(old_rear)), params,
+        table, free, (rows(cand_front), rows(cand_rear)), (rows(old_front), rows(old_rear)),
+        params,
     )  # fmt: skip
 
 

@@ -1,0 +1,61 @@
+"""Checks of `bit_exact` mode, run by tests/test_bit_exact.py in a process started with
+`XLA_FLAGS=--xla_cpu_max_isa=AVX` (XLA reads it once, so not in the pytest process).
+
+    XLA_FLAGS=--xla_cpu_max_isa=AVX python tests/bit_exact_checks.py
+"""
+
+import sys
+from fractions import Fraction
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import numpy as np  # noqa: E402
+
+from jaxhighway import numerics  # noqa: E402
+from parity.lockstep import run_episode  # noqa: E402
+
+sys.path.insert(0, __file__.rsplit("/", 1)[0])
+from helpers import MULTI_AGENT  # noqa: E402
+
+# Seeds where the default float64 mode leaves highway-env's trajectory (random actions;
+# parity/DIVERGENCES.md items 2-3): SAT near-tie, the exact 3 m on-lane margin, and the
+# low-speed steering gain.
+KNIFE_EDGES = [
+    ("highway-v0", {}, 130),
+    ("highway-fast-v0", {}, 177),
+    ("highway-v0", MULTI_AGENT, 15),
+    ("highway-v0", MULTI_AGENT, 38),
+    ("highway-v0", MULTI_AGENT, 88),
+]
+
+
+def check_fma(n: int = 20_000) -> None:
+    """The emulated fma is the correctly rounded a*b + c (Python rounds Fractions so)."""
+    assert numerics.fma_contraction_off(), "XLA still contracts multiply-adds"
+    rng = np.random.default_rng(0)
+    scale = 2.0 ** rng.integers(-30, 30, (3, n))
+    a, b, c = rng.uniform(-1, 1, (3, n)) * scale
+    c[: n // 2] = -(a * b)[: n // 2] * (1 + rng.uniform(-1e-9, 1e-9, n // 2))  # cancellation
+    ours = np.asarray(jax.jit(numerics.fma)(a, b, c))
+    exact = np.array(
+        [float(Fraction(x) * Fraction(y) + Fraction(z)) for x, y, z in zip(a, b, c, strict=True)]
+    )
+    bad = np.nonzero(ours != exact)[0]
+    assert bad.size == 0, f"fma differs at {bad[:5]}: {ours[bad[:5]]} vs {exact[bad[:5]]}"
+    assert np.any(ours != a * b + c), "inputs never distinguish fused from unfused"
+
+
+def check_knife_edges() -> None:
+    for env_id, config, seed in KNIFE_EDGES:
+        r = run_episode(env_id, config, seed, "random", bit_exact=True)
+        assert r.first_divergence is None, (env_id, seed, r.mismatches)
+        assert not any(r.max_errors.values()), (env_id, seed, r.max_errors)
+        print(f"{env_id} {len(config)} keys, seed {seed}: {r.steps} steps bit-identical")
+
+
+if __name__ == "__main__":
+    check_fma()
+    check_knife_edges()
+    print("ok")
