@@ -47,6 +47,57 @@ def check_fma(n: int = 20_000) -> None:
     assert np.any(ours != a * b + c), "inputs never distinguish fused from unfused"
 
 
+def check_replay_without_highway_env(seed: int = 130, steps: int = 27) -> None:
+    """`reset_from_highway_seed` + bit-exact steps alone give highway-env's trajectory."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+
+    import jaxhighway
+    from parity.lockstep import make_policy
+    from parity.state_translate import state_from_highway_env
+
+    env, params = jaxhighway.make("highway-v0", bit_exact=True)
+    obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
+    hw = gym.make("highway-v0")
+    obs_h, _ = hw.reset(seed=seed)
+    act, rng = make_policy("random", 1, False), np.random.default_rng(seed)
+    step = jax.jit(env.step_env)
+    for t in range(steps):
+        np.testing.assert_array_equal(np.asarray(obs), obs_h)
+        a = act(t, rng)
+        obs, state, reward, terminated, truncated, _ = step(jax.random.key(0), state, a, params)
+        obs_h, reward_h, terminated_h, truncated_h, _ = hw.step(a)
+        ref = state_from_highway_env(hw).vehicles
+        for field in ("position", "heading", "speed", "lane_index", "crashed"):
+            ours = np.asarray(getattr(state.vehicles, field))
+            assert np.array_equal(ours, np.asarray(getattr(ref, field))), (t, field)
+        assert float(reward) == reward_h and bool(terminated) == terminated_h, t
+        if terminated_h or truncated_h:
+            break
+    print(f"highway-v0 seed {seed}: replayed from the seed, {t + 1} steps bit-identical")
+
+
+def check_vmap_matches_single(num_envs: int = 3, steps: int = 5) -> None:
+    """Batched host callbacks give each env exactly its unbatched trajectory."""
+    import jaxhighway
+
+    env, params = jaxhighway.make("highway-v0", bit_exact=True)
+    seeds = range(num_envs)
+    states = [jaxhighway.reset_from_highway_seed(env, params, s)[1] for s in seeds]
+    batch = jax.tree.map(lambda *xs: jax.numpy.stack(xs), *states)
+    actions = np.random.default_rng(0).integers(5, size=(steps, num_envs))
+    step = jax.jit(env.step_env)
+    vstep = jax.jit(jax.vmap(env.step_env, (None, 0, 0, None)))
+    key = jax.random.key(0)
+    for t in range(steps):
+        batch = vstep(key, batch, actions[t], params)[1]
+        states = [step(key, s, actions[t, i], params)[1] for i, s in enumerate(states)]
+    for i, s in enumerate(states):
+        for a, b in zip(jax.tree.leaves(s), jax.tree.leaves(batch), strict=True):
+            assert np.array_equal(np.asarray(a), np.asarray(b)[i]), i
+    print(f"vmap over {num_envs} envs: {steps} steps equal to the unbatched ones")
+
+
 def check_knife_edges() -> None:
     for env_id, config, seed in KNIFE_EDGES:
         r = run_episode(env_id, config, seed, "random", bit_exact=True)
@@ -57,5 +108,7 @@ def check_knife_edges() -> None:
 
 if __name__ == "__main__":
     check_fma()
+    check_replay_without_highway_env()
+    check_vmap_matches_single()
     check_knife_edges()
     print("ok")
