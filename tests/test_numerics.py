@@ -74,7 +74,7 @@ def test_bit_exact_refused_without_float64():
 
 
 def test_bit_exact_refused_with_fma_contraction(x64):
-    # This test process runs XLA with its default (FMA) code generation.
-    assert not numerics.fma_contraction_off()
+    if numerics.fma_contraction_off():
+        pytest.skip("this process runs XLA without FMA contraction (XLA_FLAGS or CPU)")
     with pytest.raises(ValueError, match="XLA_FLAGS=--xla_cpu_max_isa=AVX"):
         jaxhighway.make("highway-v0", bit_exact=True)
