@@ -35,7 +35,7 @@ import numpy as np
 from scipy import stats
 
 import jaxhighway
-from parity.stat_report import write_results
+from parity.stat_report import command_line, write_results
 from parity.stat_tests import chi2_homogeneity
 from parity.statistics import HEADWAY_CAP
 
@@ -305,9 +305,7 @@ def main(argv=None) -> int:
         print(msg, flush=True)
 
     result = run(args.configs, args.resets, args.seeds, args.seed, args.shift, log)
-    result["meta"]["command"] = "python -m parity.reset_statistics " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
+    result["meta"]["command"] = command_line("parity.reset_statistics", argv)
     write_results(args.out, "reset_stats", result, to_markdown(result))
     return 0
 

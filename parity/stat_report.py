@@ -3,6 +3,7 @@
 import json
 import math
 import os
+import sys
 
 import numpy as np
 
@@ -148,6 +149,11 @@ def to_jsonable(x):
 
 
 # --------------------------------------------------------------------------- main
+
+
+def command_line(module: str, argv: list[str] | None) -> str:
+    """The command that produced a result, as `python -m <module> <args>`."""
+    return f"python -m {module} " + " ".join(argv if argv is not None else sys.argv[1:])
 
 
 def write_results(out_dir: str, name: str, result: dict, markdown: str) -> None:

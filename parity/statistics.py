@@ -56,7 +56,7 @@ from scipy import stats
 
 import jaxhighway
 from jaxhighway.constants import PERCEPTION_DISTANCE
-from parity.stat_report import to_markdown, write_results
+from parity.stat_report import command_line, to_markdown, write_results
 from parity.stat_tests import (
     _f,
     chi2_homogeneity,
@@ -514,9 +514,7 @@ def main(argv=None) -> int:
         hw[name] = int(n)
     result = run(args.configs, args.episodes, args.batch, args.seed, hw, log)
     result.pop("_metrics")
-    result["meta"]["command"] = "python -m parity.statistics " + " ".join(
-        argv if argv is not None else sys.argv[1:]
-    )
+    result["meta"]["command"] = command_line("parity.statistics", argv)
     write_results(args.out, "float32_stats", result, to_markdown(result))
     return 0
 
