@@ -90,6 +90,116 @@ def polygons_intersecting(
     return intersecting, will_intersect, translation
 
 
+def rectangles_intersecting(
+    position_a: Array,
+    direction_a: Array,
+    position_b: Array,
+    direction_b: Array,
+    displacement_a: Array,
+    displacement_b: Array,
+) -> tuple[Array, Array, Array]:
+    """`polygons_intersecting` of two vehicle rectangles, from centres and headings.
+
+    The same separating-axis test on the same 8 signed edge normals in the same order
+    (A's -u, w, u, -w, then B's, with u the heading and w its left normal), but each
+    rectangle's projection is its centre's projection +- its half extent, so it costs
+    a few multiplies per axis instead of 8 corner dot products and min/max reductions.
+    It rounds differently from highway-env's corner arithmetic, so it is not used with
+    `bit_exact`.
+
+    Args:
+        position_a, position_b: (..., 2) centres [m].
+        direction_a, direction_b: (..., 2) unit headings (cos, sin).
+        displacement_a, displacement_b: (..., 2) displacements over the frame [m].
+
+    Returns:
+        (intersecting, will_intersect, translation) as `polygons_intersecting`.
+
+    Source: highway_env/utils.py::are_polygons_intersecting
+    """
+    half_length, half_width = LENGTH / 2, WIDTH / 2
+    ua, ub = direction_a, direction_b
+    wa = jnp.stack([-ua[..., 1], ua[..., 0]], -1)
+    wb = jnp.stack([-ub[..., 1], ub[..., 0]], -1)
+    cos_d = jnp.abs(ua[..., 0] * ub[..., 0] + ua[..., 1] * ub[..., 1])
+    sin_d = jnp.abs(ua[..., 0] * ub[..., 1] - ua[..., 1] * ub[..., 0])
+    along = half_length * cos_d + half_width * sin_d  # other's extent on a u axis
+    across = half_length * sin_d + half_width * cos_d  # other's extent on a w axis
+    rel = displacement_a - displacement_b
+    center = position_a - position_b
+
+    def dot(p, n):
+        return p[..., 0] * n[..., 0] + p[..., 1] * n[..., 1]
+
+    # (unit axis, half extent of A, half extent of B) of the 4 axis directions.
+    directions = [(ua, half_length, along), (wa, half_width, across),
+                  (ub, along, half_length), (wb, across, half_width)]  # fmt: skip
+    projected = [(dot(position_a, n), ea, dot(position_b, n), eb, dot(rel, n), dot(center, n), n)
+                 for n, ea, eb in directions]  # fmt: skip
+    # Highway-env's axis order: -u, w, u, -w of A, then of B.
+    signed = [(0, -1), (1, 1), (0, 1), (1, -1), (2, -1), (3, 1), (2, 1), (3, -1)]
+    intersecting = will_intersect = None
+    best_distance = best_axis = None
+    for k, sign in signed:
+        pa, ea, pb, eb, vp, toward, n = projected[k]
+        pa, pb, vp, toward, n = sign * pa, sign * pb, sign * vp, sign * toward, sign * n
+        min_a, max_a, min_b, max_b = pa - ea, pa + ea, pb - eb, pb + eb
+        separated = _interval_distance(min_a, max_a, min_b, max_b) > 0
+        min_a = jnp.where(vp < 0, min_a + vp, min_a)
+        max_a = jnp.where(vp < 0, max_a, max_a + vp)
+        distance = _interval_distance(min_a, max_a, min_b, max_b)
+        axis = jnp.where((toward > 0)[..., None], n, -n)
+        distance_abs = jnp.abs(distance)
+        if intersecting is None:
+            intersecting, will_intersect = ~separated, ~(distance > 0)
+            best_distance, best_axis = distance_abs, axis
+        else:
+            intersecting = intersecting & ~separated
+            will_intersect = will_intersect & ~(distance > 0)
+            better = distance_abs < best_distance
+            best_distance = jnp.where(better, distance_abs, best_distance)
+            best_axis = jnp.where(better[..., None], axis, best_axis)
+    translation = jnp.where(will_intersect[..., None], best_distance[..., None] * best_axis, 0.0)
+    return intersecting, will_intersect, translation
+
+
+def first_pairs(tested: Array, max_pairs: int) -> tuple[Array, Array, Array]:
+    """The first `max_pairs` set entries of `tested`, in (position, offset) order.
+
+    Args:
+        tested: (window, n) bool, tested[k - 1, p] for the pair of sorted positions
+            (p, p + k).
+        max_pairs: static number of entries returned.
+
+    Returns:
+        (p, k, valid): (max_pairs,) int32 positions and offsets 1 .. window of the
+        entries, and whether each is a real entry (unused slots repeat the last).
+
+    A running count over the n positions (not over all window x n pairs) locates
+    each entry's position; its offset is found among that position's window bits.
+    """
+    window, n = tested.shape
+    per_position = jnp.sum(tested.astype(jnp.int32), axis=0)  # (n,)
+    count = jnp.cumsum(per_position)
+    q = jnp.arange(max_pairs, dtype=jnp.int32)
+    p = jnp.sum((count[None, :] <= q[:, None]).astype(jnp.int32), axis=1)
+    valid = p < n
+    p = jnp.minimum(p, n - 1)
+    bits = jnp.sum(tested.astype(jnp.int32) << jnp.arange(window, dtype=jnp.int32)[:, None], 0)
+    # One gather for both the entries before p and p's window bits.
+    packed = ((count - per_position) << window) | bits
+    packed = packed[p]
+    rank = q - (packed >> window)  # which of p's set bits
+    bits = packed & ((1 << window) - 1)
+    k = jnp.zeros(max_pairs, jnp.int32)
+    seen = jnp.zeros(max_pairs, jnp.int32)
+    for offset in range(window):
+        bit = ((bits >> offset) & 1) == 1
+        k = jnp.where(bit & (seen == rank), offset + 1, k)
+        seen = seen + bit.astype(jnp.int32)
+    return p, jnp.maximum(k, 1), valid
+
+
 @jax.named_scope("collisions.handle_collisions")
 def handle_collisions(
     vehicles: Vehicles,
@@ -98,6 +208,7 @@ def handle_collisions(
     window: int,
     max_pairs: int,
     exact: bool = False,
+    direction: Array | None = None,
 ) -> tuple[Vehicles, Array]:
     """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
 
@@ -114,6 +225,7 @@ def handle_collisions(
         window: static number of x-order successors paired with each vehicle.
         max_pairs: static bound on SAT tests per frame.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
+        direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
 
     Returns:
         (vehicles with `crashed`, `impact`, `has_impact` updated, overflow () bool).
@@ -125,61 +237,64 @@ def handle_collisions(
     window = min(window, n - 1)
     if window < 1:
         return v, jnp.zeros((), bool)
+    direction = v.direction if direction is None else direction
 
     # 1. Candidate pairs: each sorted position p with its successors p + 1 .. p + window,
-    # built from shifted slices of the sorted fields (no gathers), (window, n).
-    def shifted(a, k, fill):
-        return jnp.concatenate([a[k:], jnp.full((k, *a.shape[1:]), fill, a.dtype)])
+    # from shifted slices of the sorted fields, (window, n). The fields are gathered in
+    # one go (XLA:CPU's gathers cost per index, not per value).
+    def padded(a, fill):  # slices of one padded array fuse into their consumers
+        return jnp.concatenate([a, jnp.full((window + 1, *a.shape[1:]), fill, a.dtype)])
 
-    sorted_pos, sorted_speed = v.position[order], v.speed[order]
-    sorted_check = v.check_collisions[order]
+    def shifted(a_padded, k):
+        return a_padded[k : k + n]
+
+    f = v.position.dtype
+    packed = jnp.stack(
+        [v.position[:, 0], v.position[:, 1], v.speed, v.check_collisions.astype(f)], -1
+    )[order]
+    sorted_pos, sorted_speed, sorted_check = packed[:, :2], packed[:, 2], packed[:, 3] > 0
     xs = sorted_pos[:, 0]
+    order_p, pos_p = padded(order, -1), padded(sorted_pos, 0)
+    speed_p, check_p = padded(sorted_speed, 0), padded(sorted_check, False)
     rows = []
     for k in range(1, window + 1):
-        other = shifted(order, k, -1)
+        other = shifted(order_p, k)
         lower_first = order < other
-        delta = shifted(sorted_pos, k, 0) - sorted_pos
+        delta = shifted(pos_p, k) - sorted_pos
         dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
-        speed_lower = jnp.where(lower_first, sorted_speed, shifted(sorted_speed, k, 0))
+        speed_lower = jnp.where(lower_first, sorted_speed, shifted(speed_p, k))
         near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
-        check = sorted_check | shifted(sorted_check, k, False)
+        check = sorted_check | shifted(check_p, k)
         rows.append((other >= 0) & near & check)
     tested = jnp.stack(rows)  # (window, n)
     # A pair beyond the window can pass the pre-check only if the window spans less than
     # the largest pre-check radius.
     reach = DIAGONAL + jnp.maximum(jnp.max(v.speed), 0) * dt
-    span = shifted(xs, window + 1, jnp.inf) - xs
-    overflow = jnp.any(~(span > reach))
-    # 2. Compact the tested pairs into max_pairs slots: the q-th tested pair is the first
-    # index where the running count reaches q + 1.
-    flat = tested.reshape(-1)
-    count = jnp.cumsum(flat.astype(jnp.int32))
-    overflow = overflow | (count[-1] > max_pairs)
-    pick = jnp.searchsorted(
-        count,
-        jnp.arange(1, max_pairs + 1, dtype=jnp.int32),
-        side="left",
-        method="scan_unrolled",
-    )
-    valid = pick < flat.shape[0]
-    pick = jnp.minimum(pick, flat.shape[0] - 1)
-    k, p = pick // n + 1, pick % n
+    span = shifted(padded(xs, jnp.inf), window + 1) - xs
+    overflow = jnp.any(~(span > reach)) | (jnp.sum(tested.astype(jnp.int32)) > max_pairs)
+    # 2. The exact test on up to max_pairs of the tested pairs, slots i < j.
+    p, k, valid = first_pairs(tested, max_pairs)
     a, b = order[p], order[jnp.minimum(p + k, n - 1)]
-    pi, pj = jnp.minimum(a, b), jnp.maximum(a, b)
-    corners = rect_corners(v.position, v.heading, exact)
-    disp = v.velocity * dt
-    inter, will, trans = polygons_intersecting(corners[pi], corners[pj], disp[pi], disp[pj], exact)
+    i, j = jnp.minimum(a, b), jnp.maximum(a, b)
+    disp = v.speed[:, None] * direction * dt
+    if exact:
+        corners = rect_corners(v.position, v.heading, exact)
+        inter, will, trans = polygons_intersecting(corners[i], corners[j], disp[i], disp[j], exact)
+    else:
+        inter, will, trans = rectangles_intersecting(
+            v.position[i], direction[i], v.position[j], direction[j], disp[i], disp[j]
+        )
     inter, will = inter & valid, will & valid
     # 3. Crashes are an OR; the impact of vehicle k comes from the last will-intersect
     # pair in loop order: the largest j > k if any, else the largest i < k.
-    crashed = v.crashed.at[pi].max(inter).at[pj].max(inter)
-    last_upper = jnp.full(n, -1).at[pi].max(jnp.where(will, pj, -1))
-    last_lower = jnp.full(n, -1).at[pj].max(jnp.where(will, pi, -1))
-    from_upper = will & (last_upper[pi] == pj)
-    from_lower = will & (last_lower[pj] == pi)
+    crashed = v.crashed.at[i].max(inter).at[j].max(inter)
+    last_upper = jnp.full(n, -1).at[i].max(jnp.where(will, j, -1))
+    last_lower = jnp.full(n, -1).at[j].max(jnp.where(will, i, -1))
+    from_upper = will & (last_upper[i] == j)
+    from_lower = will & (last_lower[j] == i)
     zeros = jnp.zeros_like(v.impact)
-    impact_upper = zeros.at[pi].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
-    impact_lower = zeros.at[pj].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
+    impact_upper = zeros.at[i].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
+    impact_lower = zeros.at[j].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
     has_upper, has_lower = last_upper >= 0, last_lower >= 0
     impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
     vehicles = v.replace(

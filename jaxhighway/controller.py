@@ -1,6 +1,8 @@
 """Low-level lane and speed controllers, MDP speed grid. Port of
 highway_env/vehicle/controller.py::ControlledVehicle and MDPVehicle (highway-env 1.12.1)."""
 
+import math
+
 import jax.numpy as jnp
 from jax import Array
 
@@ -16,6 +18,20 @@ from jaxhighway.road import local_coordinates
 from jaxhighway.utils import divide, not_zero, wrap_to_pi
 
 
+def _slip_sine(
+    position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool
+) -> Array:
+    """sin of the slip angle that tracks the centre of `target_lane`, in [-1, 1]."""
+    _, r = local_coordinates(position, target_lane)
+    # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
+    lane_future_heading = 0.0
+    lateral_speed_command = -KP_LATERAL * r
+    heading_command = arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1), exact)
+    heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
+    heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
+    return jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
+
+
 def steering_control(
     position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool = False
 ) -> Array:
@@ -28,19 +44,35 @@ def steering_control(
 
     Source: highway_env/vehicle/controller.py::ControlledVehicle.steering_control
     """
-    _, r = local_coordinates(position, target_lane)
-    # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
-    lane_future_heading = 0.0
-    lateral_speed_command = -KP_LATERAL * r
-    heading_command = arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1), exact)
-    heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
-    heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
-    slip_sine = jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
+    slip_sine = _slip_sine(position, heading, speed, target_lane, exact)
     # slip angle = arcsin(slip_sine); steering angle = arctan(2 tan(slip angle)).
     steering_angle = elementwise(
         lambda xp, x: xp.arctan(2 * xp.tan(xp.arcsin(x))), slip_sine, exact=exact
     )
     return jnp.clip(steering_angle, -MAX_STEERING_ANGLE, MAX_STEERING_ANGLE)
+
+
+def steering_tangent(
+    position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool = False
+) -> Array:
+    """tan of `steering_control`'s angle, which is all the bicycle model uses (...,).
+
+    With `exact`, NumPy's tan of the clipped angle (bitwise what highway-env's
+    `np.tan(delta_f)` sees). Otherwise tan(arctan(2 tan(arcsin x))) = 2x / sqrt(1 - x^2),
+    clipped to +-tan(pi/3): no transcendental, where XLA:CPU's tan, arctan and arcsin
+    cost ~20x an exp (about 1.5 ms per frame at 1024 envs x 51 vehicles).
+    """
+    x = _slip_sine(position, heading, speed, target_lane, exact)
+    if exact:
+        limit = MAX_STEERING_ANGLE
+        return elementwise(
+            lambda xp, x: xp.tan(xp.clip(xp.arctan(2 * xp.tan(xp.arcsin(x))), -limit, limit)),
+            x,
+            exact=True,
+        )
+    limit = math.tan(MAX_STEERING_ANGLE)
+    # |x| = 1 gives +-inf, which the clip maps to the limit.
+    return jnp.clip(2 * x / jnp.sqrt(1 - x * x), -limit, limit)
 
 
 def speed_control(speed: Array, target_speed: Array) -> Array:

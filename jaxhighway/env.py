@@ -12,7 +12,7 @@ from jax.experimental import checkify
 
 from jaxhighway.actions import action_in_range, apply_meta_action
 from jaxhighway.collisions import handle_collisions
-from jaxhighway.controller import speed_control, steering_control
+from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import step_kinematics
 from jaxhighway.mobil import idm_act
 from jaxhighway.neighbours import initial_order, neighbour_index, resort
@@ -135,23 +135,28 @@ class HighwayEnv:
         exact = self.bit_exact
 
         def frame(carry, _):
-            v, order = carry
+            # `direction` (cos, sin of the headings) is computed once per frame and
+            # shared: XLA:CPU's sin and cos are slow and fusion would duplicate them.
+            v, order, direction = carry
             index = neighbour_index(v.position, order, c.lanes_count)
             # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
-            v, idm_acc = idm_act(v, index, params, c.lanes_count, exact)
-            steering = steering_control(v.position, v.heading, v.speed, v.target_lane_index, exact)
+            v, idm_acc = idm_act(v, index, params, c.lanes_count, exact, direction)
+            tan_steering = steering_tangent(
+                v.position, v.heading, v.speed, v.target_lane_index, exact
+            )
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, steering, acc, dt, c.lanes_count, exact)
+            v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact)
+            direction = v.direction
             order = resort(v.position[:, 0], order)
             v, overflow = handle_collisions(
-                v, order, dt, self.collision_window, self.max_collision_pairs, exact
+                v, order, dt, self.collision_window, self.max_collision_pairs, exact, direction
             )
-            return (v, order), overflow
+            return (v, order, direction), overflow
 
-        carry = (vehicles, initial_order(vehicles.position[:, 0]))
-        (vehicles, _), overflow = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        carry = (vehicles, initial_order(vehicles.position[:, 0]), vehicles.direction)
+        (vehicles, _, _), overflow = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles, jnp.any(overflow)
 
     def step_env(

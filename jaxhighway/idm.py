@@ -38,17 +38,19 @@ def desired_gap(
 X, SPEED, RATIO, VX, VY, COS, SIN = range(7)
 
 
-def idm_table(vehicles: Vehicles, params: EnvParams) -> Array:
+def idm_table(vehicles: Vehicles, params: EnvParams, direction: Array | None = None) -> Array:
     """(num_vehicles, 7) rows [x, speed, speed ratio, vx, vy, cos h, sin h] for IDM.
 
     The speed ratio max(v, 0) / |not_zero(v0)| uses each vehicle's target speed clipped
     to the speed limit. Gathering whole rows once per neighbour set is much cheaper on
-    XLA:CPU than gathering each field per query.
+    XLA:CPU than gathering each field per query. `direction`: (num_vehicles, 2) (cos h,
+    sin h) if already computed (XLA:CPU's sin and cos are slow).
     """
     v = vehicles
     target = jnp.clip(v.target_speed, 0, params.speed_limit)
     ratio = jnp.maximum(v.speed, 0) / jnp.abs(not_zero(target))
-    c, s = jnp.cos(v.heading), jnp.sin(v.heading)
+    direction = v.direction if direction is None else direction
+    c, s = direction[:, 0], direction[:, 1]
     return jnp.stack([v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s], -1)
 
 

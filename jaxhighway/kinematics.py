@@ -43,20 +43,23 @@ def clip_actions(
 @jax.named_scope("kinematics.step_kinematics")
 def step_kinematics(
     vehicles: Vehicles,
-    steering: Array,
+    tan_steering: Array,
     acceleration: Array,
     dt: float,
     lanes_count: int,
+    direction: Array,
     exact: bool = False,
 ) -> Vehicles:
     """One explicit-Euler step of every vehicle, then pending impacts and the lane update.
 
     Args:
         vehicles: current state.
-        steering: (num_vehicles,) commanded front-wheel angle [rad].
+        tan_steering: (num_vehicles,) tangent of the commanded front-wheel angle (see
+            `controller.steering_tangent`).
         acceleration: (num_vehicles,) commanded acceleration [m/s2].
         dt: integration step [s].
         lanes_count: number of lanes (static).
+        direction: (num_vehicles, 2) (cos, sin) of the current heading.
         exact: NumPy's transcendentals (see `jaxhighway.numerics`).
 
     Returns:
@@ -65,15 +68,26 @@ def step_kinematics(
     Source: highway_env/vehicle/kinematics.py::Vehicle.step
     """
     v = vehicles
-    steering, acceleration = clip_actions(v.speed, v.crashed, steering, acceleration)
-    beta = elementwise(lambda xp, s: xp.arctan(1 / 2 * xp.tan(s)), steering, exact=exact)
-    velocity = v.speed[:, None] * jnp.stack(
-        [jnp.cos(v.heading + beta), jnp.sin(v.heading + beta)], axis=-1
-    )
+    # A crashed vehicle's zero steering angle has tangent 0.
+    tan_steering, acceleration = clip_actions(v.speed, v.crashed, tan_steering, acceleration)
+    if exact:
+        beta = elementwise(lambda xp, t: xp.arctan(1 / 2 * t), tan_steering, exact=True)
+        cos_course, sin_course = jnp.cos(v.heading + beta), jnp.sin(v.heading + beta)
+        sin_beta = jnp.sin(beta)
+    else:
+        # beta = arctan(t / 2): cos and sin of beta and of heading + beta by identities,
+        # without XLA:CPU's slow arctan/sin/cos.
+        half = tan_steering / 2
+        cos_beta = 1 / jnp.sqrt(1 + half * half)
+        sin_beta = half * cos_beta
+        cos_h, sin_h = direction[:, 0], direction[:, 1]
+        cos_course = cos_h * cos_beta - sin_h * sin_beta
+        sin_course = sin_h * cos_beta + cos_h * sin_beta
+    velocity = v.speed[:, None] * jnp.stack([cos_course, sin_course], axis=-1)
     position = v.position + velocity * dt
     position = jnp.where(v.has_impact[:, None], position + v.impact, position)
     crashed = v.crashed | v.has_impact
-    heading = v.heading + divide(v.speed * jnp.sin(beta), LENGTH / 2) * dt
+    heading = v.heading + divide(v.speed * sin_beta, LENGTH / 2) * dt
     speed = v.speed + acceleration * dt
     return v.replace(
         position=position,

@@ -14,7 +14,7 @@ from jaxhighway.idm import (
     idm_table,
     rows,
 )
-from jaxhighway.neighbours import NeighbourIndex, neighbour_vehicles
+from jaxhighway.neighbours import NeighbourIndex, neighbour_positions
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_reachable_from, local_coordinates
 from jaxhighway.types import Vehicles
@@ -80,11 +80,12 @@ def mobil(
 ABORT_CHUNK = 4
 
 
-def chunk_of(mask: Array, start: Array, size: int) -> tuple[Array, Array]:
+def chunk_of(mask: Array, rank: Array, start: Array, size: int) -> tuple[Array, Array]:
     """The set entries of `mask` with rank start .. start + size - 1, in slot order.
 
     Args:
         mask: (num_vehicles,) bool.
+        rank: (num_vehicles,) int32, cumsum(mask) - 1 (hoisted out of loops by callers).
         start: () int32, rank of the chunk's first entry.
         size: chunk size (static).
 
@@ -93,7 +94,6 @@ def chunk_of(mask: Array, start: Array, size: int) -> tuple[Array, Array]:
         one_hot[m, i] iff slot i is the chunk's m-th entry).
     """
     slots = jnp.arange(mask.shape[0], dtype=jnp.int32)
-    rank = jnp.cumsum(mask.astype(jnp.int32)) - 1
     wanted = start + jnp.arange(size, dtype=jnp.int32)
     one_hot = mask[None, :] & (rank[None, :] == wanted[:, None])
     return jnp.sum(jnp.where(one_hot, slots[None, :], 0), axis=1), one_hot
@@ -105,6 +105,7 @@ def abort_lane_changes(
     started_target: Array,
     params: EnvParams,
     exact: bool = False,
+    direction: Array | None = None,
 ) -> Array:
     """Which mid-change vehicles abort, resolving highway-env's sequential act loop.
 
@@ -123,6 +124,7 @@ def abort_lane_changes(
             mid-change (MOBIL result, or unchanged).
         params: env params.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
+        direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
 
     Returns:
         (num_vehicles,) bool abort flags.
@@ -132,10 +134,11 @@ def abort_lane_changes(
     n = vehicles.speed.shape[0]
     slots = jnp.arange(n, dtype=jnp.int32)
     lane, target = vehicles.lane_index, vehicles.target_lane_index
-    direction = vehicles.direction
+    direction = vehicles.direction if direction is None else direction
     velocity = vehicles.speed[:, None] * direction
     x = vehicles.position[:, 0]
-    num_mid = jnp.sum(mid_change.astype(jnp.int32))
+    mid_rank = jnp.cumsum(mid_change.astype(jnp.int32)) - 1
+    num_mid = mid_rank[-1] + 1
 
     def rows_of(who: Array) -> tuple[Array, Array]:
         """(static_hit, can_flip) rows (chunk, num_vehicles) of the queriers `who`."""
@@ -165,7 +168,7 @@ def abort_lane_changes(
 
         def body(carry):
             start, new, flippable = carry
-            who, one_hot = chunk_of(mid_change, start, ABORT_CHUNK)
+            who, one_hot = chunk_of(mid_change, mid_rank, start, ABORT_CHUNK)
             static_hit, can_flip = rows_of(who)
             hit = jnp.any(static_hit & ~(can_flip & abort[None, :]), axis=1)
             valid = jnp.any(one_hot, axis=1)
@@ -197,6 +200,7 @@ def idm_act(
     params: EnvParams,
     lanes_count: int,
     exact: bool = False,
+    direction: Array | None = None,
 ) -> tuple[Vehicles, Array]:
     """IDM/MOBIL decisions and the IDM acceleration of the traffic for one frame.
 
@@ -205,10 +209,11 @@ def idm_act(
 
     Args:
         vehicles: state after the frame's controlled-vehicle action.
-        index: sorted view of the current positions.
+        index: neighbour index of the current positions.
         params: env params.
         lanes_count: number of lanes (static).
         exact: NumPy's rounding (see `jaxhighway.numerics`).
+        direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
 
     Returns:
         (vehicles with new targets and timers, acceleration (num_vehicles,) [m/s2] for
@@ -222,15 +227,21 @@ def idm_act(
     mid_change = acting & (lane != v.target_lane_index)
 
     # 1. One stacked neighbour query on the lanes any vehicle may use this frame: left,
-    # current, right and the old target (the new target is always one of them).
+    # current, right and the old target (the new target is always one of them). Rows
+    # come from the x-sorted table, indexed by sorted position.
     lanes = jnp.stack(
         [jnp.clip(lane - 1, 0, lanes_count - 1), lane,
          jnp.clip(lane + 1, 0, lanes_count - 1), v.target_lane_index]
     )  # fmt: skip
-    front, rear = neighbour_vehicles(index, lanes)  # (4, num_vehicles)
-    table = idm_table(v, params)
-    front_rows, rear_rows = rows(table, front), rows(table, rear)  # (4, num_vehicles, 7)
-    has_front, has_rear = front >= 0, rear >= 0
+    n = v.speed.shape[0]
+    front, rear = neighbour_positions(index, lanes)  # (4, num_vehicles)
+    rear = rear[:3]  # followers on the target lane are never needed
+    direction = v.direction if direction is None else direction
+    table = idm_table(v, params, direction)
+    sorted_table = table[index.order]
+    front_rows = sorted_table[jnp.minimum(front, n - 1)]  # (4, num_vehicles, 7)
+    rear_rows = rows(sorted_table, rear)  # (3, num_vehicles, 7)
+    has_front, has_rear = front < n, rear >= 0
     # Free-road terms of each vehicle and of its followers on the left, right and current
     # lanes (for MOBIL), all with the vehicle's own exponent, in one evaluation.
     ratios = jnp.stack([table[:, RATIO], *(rear_rows[k][:, RATIO] for k in (0, 2, 1))])
@@ -239,13 +250,16 @@ def idm_act(
 
     # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
-    sides = jnp.array([0, 2])
+
+    def sides(a):  # left and right lanes of a (4 or 3, ...) stack
+        return jnp.stack([a[0], a[2]])
+
     candidate = lane[None, :] + jnp.array([-1, 1])[:, None]  # (2, num_vehicles)
     s, r = local_coordinates(v.position[None], candidate)
     recommended = mobil(
         table[None],
         (self_free, free[1:3], free[3]),
-        ((front_rows[sides], has_front[sides]), (rear_rows[sides], has_rear[sides])),
+        ((sides(front_rows), sides(has_front)), (sides(rear_rows), sides(has_rear))),
         ((front_rows[1], has_front[1]), (rear_rows[1], has_rear[1])),
         params,
         exact,
@@ -264,7 +278,7 @@ def idm_act(
     timer = jnp.where(fire, 0.0, v.timer)
 
     # 3. Mid-change abort rule, resolved in list order.
-    abort = abort_lane_changes(v, mid_change, new_target, params, exact)
+    abort = abort_lane_changes(v, mid_change, new_target, params, exact, direction)
     new_target = jnp.where(abort, lane, new_target)
 
     # 4. IDM on the current lane, and on the target lane while changing.
@@ -272,11 +286,12 @@ def idm_act(
         new_target == v.target_lane_index, 3,
         jnp.where(new_target == lane, 1, jnp.where(new_target < lane, 0, 2)),
     )  # fmt: skip
-    pick = jnp.arange(v.speed.shape[0])
+    target_rows, has_target_front = front_rows[0], has_front[0]
+    for k in (1, 2, 3):
+        target_rows = jnp.where((which == k)[:, None], front_rows[k], target_rows)
+        has_target_front = jnp.where(which == k, has_front[k], has_target_front)
     acc = acceleration(self_free, table, front_rows[1], True, has_front[1], params, exact)
-    acc_target = acceleration(
-        self_free, table, front_rows[which, pick], True, has_front[which, pick], params, exact
-    )
+    acc_target = acceleration(self_free, table, target_rows, True, has_target_front, params, exact)
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
     new_state = v.replace(target_lane_index=new_target.astype(jnp.int32), timer=timer)

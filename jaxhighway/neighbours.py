@@ -2,11 +2,13 @@
 (highway-env 1.12.1): no distance or count limit, a 1 m on-lane margin, ties to the later
 slot for the front vehicle and to the earlier slot for the rear vehicle.
 
-Instead of highway-env's O(N) scan per query (O(N^2) per frame), vehicles are kept sorted
-by (x ascending, slot descending) and each lane's nearest on-lane positions are found with
-two O(N * lanes) prefix scans; every query is then a handful of gathers. In that order the
-tie rules fall out exactly: the front of i is the first on-lane vehicle at or after the
-start of i's run of equal x (skipping i), and the rear is the last on-lane vehicle before it.
+Instead of highway-env's O(N) scan per query (O(N^2) per frame), the vehicles are kept
+sorted by (x ascending, slot descending) and each lane's front and rear vehicle of every
+sorted position is found with two O(N * lanes) prefix scans; a query is then one gather.
+In that order the tie rules fall out exactly: the front of p is the first on-lane vehicle
+at or after the start of p's run of equal x (skipping p), and the rear is the last
+on-lane vehicle before it. XLA:CPU's gathers cost ~4 ns per index whatever the row width,
+so the code gathers few indices with wide rows.
 """
 
 import jax
@@ -32,108 +34,150 @@ def resort(x: Array, order: Array) -> Array:
     """Repair a nearly sorted `order` after vehicles moved, by odd-even transposition sweeps.
 
     Vehicles rarely pass each other within one frame, so this usually runs 0 or 1 sweeps;
-    the loop runs until the order is exactly sorted.
+    the loop runs until the order is exactly sorted. The sorted positions move with the
+    slots, so x is gathered once.
     """
     n = x.shape[0]
     if n < 2:
         return order
+    parity = jnp.arange(n - 1) % 2
 
-    def unsorted(order):
-        xs = x[order]
+    def unsorted(carry):
+        xs, order = carry
         return jnp.any(_before(xs[1:], order[1:], xs[:-1], order[:-1]))
 
-    def sweep(order):
+    def sweep(carry):
         for start in (0, 1):
-            a, b = order[start : n - 1 : 2], order[start + 1 : n : 2]
-            m = min(a.shape[0], b.shape[0])
-            a, b = a[:m], b[:m]
-            swap = _before(x[b], b, x[a], a)
-            order = order.at[start : start + 2 * m : 2].set(jnp.where(swap, b, a))
-            order = order.at[start + 1 : start + 2 * m : 2].set(jnp.where(swap, a, b))
-        return order
+            xs, order = carry
+            swap = _before(xs[1:], order[1:], xs[:-1], order[:-1]) & (parity == start)
+            take_next = jnp.concatenate([swap, jnp.zeros((1,), bool)])  # p <- p + 1
+            take_prev = jnp.concatenate([jnp.zeros((1,), bool), swap])  # p + 1 <- p
 
-    return jax.lax.while_loop(unsorted, sweep, order)
+            def move(a, take_next=take_next, take_prev=take_prev):
+                nxt = jnp.concatenate([a[1:], a[-1:]])
+                prv = jnp.concatenate([a[:1], a[:-1]])
+                return jnp.where(take_next, nxt, jnp.where(take_prev, prv, a))
+
+            carry = (move(xs), move(order))
+        return carry
+
+    _, order = jax.lax.while_loop(unsorted, sweep, (x[order], order))
+    return order
 
 
-@struct.dataclass
-class NeighbourIndex:
-    """Sorted view of the vehicles for neighbour queries.
+@jax.named_scope("neighbours.lane_neighbours")
+def lane_neighbours(position: Array, lanes_count: int) -> tuple[Array, Array]:
+    """Front and rear vehicle of every sorted vehicle on every lane.
 
-    Attributes:
-        order: (num_vehicles,) slots in (x ascending, slot descending) order.
-        rank: (num_vehicles,) position of each slot in `order`.
-        run_start: (num_vehicles,) first position of each position's run of equal x.
-        next_on: (num_lanes, num_vehicles + 1) first position >= p on each lane (N if none).
-        prev_on: (num_lanes, num_vehicles) last position <= p on each lane (-1 if none).
+    Args:
+        position: (num_vehicles, 2) [m], sorted by (x ascending, slot descending).
+        lanes_count: number of lanes (static).
+
+    Returns:
+        (front, rear): (lanes_count, num_vehicles) int32 sorted positions, front[l, p]
+        = num_vehicles and rear[l, p] = -1 where there is none. The front is the
+        smallest s_q >= s_p, the rear the largest s_q < s_p, among vehicles q != p
+        within 3 m of lane l's centre, with highway-env's tie rules.
+
+    Source: highway_env/road/road.py::Road.neighbour_vehicles
     """
-
-    order: Array
-    rank: Array
-    run_start: Array
-    next_on: Array
-    prev_on: Array
-
-
-@jax.named_scope("neighbours.neighbour_index")
-def neighbour_index(position: Array, order: Array, lanes_count: int) -> NeighbourIndex:
-    """Build the sorted view from positions (num_vehicles, 2) [m] and a sorted `order`."""
     n = position.shape[0]
     pos = jnp.arange(n, dtype=jnp.int32)
     lanes = jnp.arange(lanes_count, dtype=jnp.int32)
-    sorted_position = position[order]
-    xs = sorted_position[:, 0]
-    s, r = local_coordinates(sorted_position[None, :, :], lanes[:, None])
-    on = on_lane(s, r, margin=1.0)  # (num_lanes, num_vehicles)
+    s, r = local_coordinates(position[None, :, :], lanes[:, None])
+    on = on_lane(s, r, margin=1.0).T  # (num_vehicles, num_lanes)
+    xs = position[:, 0]
     new_run = jnp.concatenate([jnp.ones((1,), bool), xs[1:] != xs[:-1]])
-
-    def forward(carry, inputs):
-        prev, start = carry
-        on_p, p, new = inputs
-        prev = jnp.where(on_p, p, prev)
-        start = jnp.where(new, p, start)
-        return (prev, start), (prev, start)
-
-    _, (prev_on, run_start) = jax.lax.scan(
-        forward,
-        (jnp.full((lanes_count,), -1, jnp.int32), jnp.zeros((), jnp.int32)),
-        (on.T, pos, new_run),
-    )
 
     def backward(nxt, inputs):
         on_p, p = inputs
         nxt = jnp.where(on_p, p, nxt)
         return nxt, nxt
 
+    # next_on[p, l]: first on-lane position >= p.
     _, next_on = jax.lax.scan(
-        backward, jnp.full((lanes_count,), n, jnp.int32), (on.T, pos), reverse=True
+        backward, jnp.full((lanes_count,), n, jnp.int32), (on, pos), reverse=True
     )
-    next_on = jnp.concatenate([next_on.T, jnp.full((lanes_count, 1), n, jnp.int32)], axis=1)
-    rank = jnp.zeros(n, jnp.int32).at[order].set(pos)
-    return NeighbourIndex(order, rank, run_start, next_on, prev_on.T)
+
+    def forward(carry, inputs):
+        prev, front, rear = carry
+        on_p, p, new, next_p = inputs
+        # At the start of a run of equal x, its first on-lane position and the last
+        # on-lane position before it.
+        front = jnp.where(new, next_p, front)
+        rear = jnp.where(new, prev, rear)
+        prev = jnp.where(on_p, p, prev)
+        return (prev, front, rear), (front, rear)
+
+    minus_one = jnp.full((lanes_count,), -1, jnp.int32)
+    _, (front, rear) = jax.lax.scan(
+        forward, (minus_one, minus_one, minus_one), (on, pos, new_run, next_on)
+    )
+    next_after = jnp.concatenate([next_on[1:], jnp.full((1, lanes_count), n, jnp.int32)])
+    front = jnp.where(front == pos[:, None], next_after, front)
+    return front.T, rear.T
 
 
-@jax.named_scope("neighbours.neighbour_vehicles")
-def neighbour_vehicles(index: NeighbourIndex, lane: Array) -> tuple[Array, Array]:
-    """Front and rear vehicle of every vehicle i on lane `lane[i]`.
+@struct.dataclass
+class NeighbourIndex:
+    """Front and rear vehicles of every vehicle on every lane, for queries.
+
+    Attributes:
+        order: (num_vehicles,) slots in (x ascending, slot descending) order.
+        rank: (num_vehicles,) position of each slot in `order`.
+        packed: (num_lanes, num_vehicles) int32, (front << 16) | (rear + 1) of each
+            sorted position (see `lane_neighbours`).
+    """
+
+    order: Array
+    rank: Array
+    packed: Array
+
+
+def neighbour_index(position: Array, order: Array, lanes_count: int) -> NeighbourIndex:
+    """Build the index from positions (num_vehicles, 2) [m] and a sorted `order`."""
+    n = position.shape[0]
+    if n >= 2**15:
+        raise ValueError(f"num_vehicles must be < 32768 for the packed index, got {n}")
+    front, rear = lane_neighbours(position[order], lanes_count)
+    rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
+    return NeighbourIndex(order, rank, (front << 16) | (rear + 1))
+
+
+@jax.named_scope("neighbours.neighbour_positions")
+def neighbour_positions(index: NeighbourIndex, lane: Array) -> tuple[Array, Array]:
+    """Sorted positions of the front and rear vehicle of every vehicle i on `lane[..., i]`.
 
     Args:
-        index: the sorted view of the current positions.
-        lane: (num_vehicles,) int lane id on which vehicle i looks for neighbours (must
-            be a valid lane id).
+        index: the index of the current positions.
+        lane: (..., num_vehicles) int lane ids (must be valid).
 
     Returns:
-        (front, rear): (num_vehicles,) int32 slots, -1 where there is none. The front is
-        the smallest s_j >= s_i, the rear the largest s_j < s_i, among vehicles j != i
-        within 3 m of the lane centre.
+        (front, rear): (..., num_vehicles) int32 positions in `index.order`, front =
+        num_vehicles and rear = -1 where there is none.
+    """
+    n = index.rank.shape[0]
+    # A flat 1-D gather: XLA:CPU's 2-D index gathers are ~2x slower.
+    packed = index.packed.reshape(-1)[lane * n + index.rank]
+    return packed >> 16, (packed & 0xFFFF) - 1
+
+
+def neighbour_vehicles(position: Array, lane: Array, lanes_count: int) -> tuple[Array, Array]:
+    """Front and rear vehicle of every vehicle i on lane `lane[..., i]`, as slots.
+
+    Args:
+        position: (num_vehicles, 2) [m].
+        lane: (..., num_vehicles) int lane ids (must be valid).
+        lanes_count: number of lanes (static).
+
+    Returns:
+        (front, rear): (..., num_vehicles) int32 slots, -1 where there is none.
 
     Source: highway_env/road/road.py::Road.neighbour_vehicles
     """
-    n = index.order.shape[0]
-    p = index.rank
-    start = index.run_start[p]
-    c = index.next_on[lane, start]
-    c = jnp.where(c == p, index.next_on[lane, p + 1], c)
-    front = jnp.where(c < n, index.order[jnp.minimum(c, n - 1)], -1)
-    c = jnp.where(start > 0, index.prev_on[lane, jnp.maximum(start - 1, 0)], -1)
-    rear = jnp.where(c >= 0, index.order[jnp.maximum(c, 0)], -1)
+    n = position.shape[0]
+    index = neighbour_index(position, initial_order(position[:, 0]), lanes_count)
+    front, rear = neighbour_positions(index, lane)
+    front = jnp.where(front < n, index.order[jnp.minimum(front, n - 1)], -1)
+    rear = jnp.where(rear >= 0, index.order[jnp.maximum(rear, 0)], -1)
     return front, rear

@@ -75,8 +75,14 @@ def arcsin(x: Array, exact: bool = False) -> Array:
 
 
 def power(x: Array, y: Array, exact: bool = False) -> Array:
-    """x ** y for a float exponent, NumPy's float64 result when `exact`."""
-    return elementwise(lambda xp, x, y: xp.power(x, y), x, y, exact=exact)
+    """x ** y for x >= 0 and a float exponent y > 0, NumPy's float64 result when `exact`.
+
+    Otherwise exp(y log x) (0 at x = 0), a few ulp from x ** y for the IDM's |y log x|
+    of a few units: XLA:CPU's pow is ~5x slower than its exp and log.
+    """
+    if exact:
+        return elementwise(lambda xp, x, y: xp.power(x, y), x, y, exact=True)
+    return jnp.exp(y * jnp.log(x))
 
 
 def _two_product(a: Array, b: Array) -> tuple[Array, Array]:

@@ -230,8 +230,7 @@ def jh_neighbours(position, lane, lanes_count: int):
     for none."""
     from jaxhighway import neighbours as nb
 
-    order = nb.initial_order(position[:, 0])
-    return nb.neighbour_vehicles(nb.neighbour_index(position, order, lanes_count), lane)
+    return nb.neighbour_vehicles(position, lane, lanes_count)
 
 
 def jh_corners(position, heading):
@@ -246,6 +245,20 @@ def jh_polygons_intersecting(a, b, displacement_a, displacement_b):
     from jaxhighway.collisions import polygons_intersecting
 
     return polygons_intersecting(a, b, displacement_a, displacement_b)
+
+
+def jh_rectangles_intersecting(pos_a, heading_a, pos_b, heading_b, displacement_a, displacement_b):
+    """`collisions.rectangles_intersecting` of vehicles given by centres and headings."""
+    import jax.numpy as jnp
+
+    from jaxhighway.collisions import rectangles_intersecting
+
+    def direction(h):
+        return jnp.stack([jnp.cos(h), jnp.sin(h)], -1)
+
+    return rectangles_intersecting(
+        pos_a, direction(heading_a), pos_b, direction(heading_b), displacement_a, displacement_b
+    )
 
 
 def jh_mobil(vehicles, cand_front, cand_rear, old_front, old_rear, params):

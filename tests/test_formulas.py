@@ -385,6 +385,15 @@ def test_polygon_intersection():
     both = robust & np.asarray(g_will) & will
     H.assert_close("SAT translation", np.where(both[:, None], g_trans, 0),
                    np.where(both[:, None], trans, 0), inputs=inputs)  # fmt: skip
+    # The centre/heading form used outside bit_exact: same flags and translation.
+    r_inter, r_will, r_trans = jax.jit(jax.vmap(H.jh_rectangles_intersecting))(
+        pa, ha, pb, hb, da, db
+    )
+    H.assert_bools("rectangles intersecting", r_inter, inter, near=~robust, inputs=inputs)
+    H.assert_bools("rectangles will_intersect", r_will, will, near=~robust, inputs=inputs)
+    both = robust & np.asarray(r_will) & will
+    H.assert_close("rectangles translation", np.where(both[:, None], r_trans, 0),
+                   np.where(both[:, None], trans, 0), inputs=inputs)  # fmt: skip
     # The rectangles themselves.
     corners = jax.jit(H.jh_corners)(np.concatenate([pa, pb]), np.concatenate([ha, hb]))
     H.assert_close("rect_corners", corners, np.concatenate([A, B]),
