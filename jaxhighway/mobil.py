@@ -77,7 +77,7 @@ def mobil(
 
 # The abort rule is evaluated for the mid-change vehicles only (a few per road), gathered
 # in chunks of this many slots.
-ABORT_CHUNK = 4
+ABORT_CHUNK = 8
 
 
 def chunk_of(mask: Array, rank: Array, start: Array, size: int) -> tuple[Array, Array]:
@@ -227,16 +227,15 @@ def idm_act(
     mid_change = acting & (lane != v.target_lane_index)
 
     # 1. One stacked neighbour query on the lanes any vehicle may use this frame: left,
-    # current, right and the old target (the new target is always one of them). Rows
+    # right, current and the old target (the new target is always one of them). Rows
     # come from the x-sorted table, indexed by sorted position.
-    lanes = jnp.stack(
-        [jnp.clip(lane - 1, 0, lanes_count - 1), lane,
-         jnp.clip(lane + 1, 0, lanes_count - 1), v.target_lane_index]
-    )  # fmt: skip
+    left, right = jnp.clip(lane - 1, 0, lanes_count - 1), jnp.clip(lane + 1, 0, lanes_count - 1)
+    lanes = jnp.stack([left, right, lane, v.target_lane_index])
     n = v.speed.shape[0]
     front, rear = neighbour_positions(index, lanes)  # (4, num_vehicles)
     rear = rear[:3]  # followers on the target lane are never needed
     direction = v.direction if direction is None else direction
+    # The barrier keeps XLA from recomputing the table inside each consumer.
     table = idm_table(v, params, direction)
     sorted_table = table[index.order]
     front_rows = sorted_table[jnp.minimum(front, n - 1)]  # (4, num_vehicles, 7)
@@ -244,23 +243,20 @@ def idm_act(
     has_front, has_rear = front < n, rear >= 0
     # Free-road terms of each vehicle and of its followers on the left, right and current
     # lanes (for MOBIL), all with the vehicle's own exponent, in one evaluation.
-    ratios = jnp.stack([table[:, RATIO], *(rear_rows[k][:, RATIO] for k in (0, 2, 1))])
+    ratios = jnp.concatenate([table[None, :, RATIO], rear_rows[:, :, RATIO]])
     free = free_road_term(ratios, v.delta, params, exact)
     self_free = free[0]
 
     # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
 
-    def sides(a):  # left and right lanes of a (4 or 3, ...) stack
-        return jnp.stack([a[0], a[2]])
-
     candidate = lane[None, :] + jnp.array([-1, 1])[:, None]  # (2, num_vehicles)
     s, r = local_coordinates(v.position[None], candidate)
     recommended = mobil(
         table[None],
         (self_free, free[1:3], free[3]),
-        ((sides(front_rows), sides(has_front)), (sides(rear_rows), sides(has_rear))),
-        ((front_rows[1], has_front[1]), (rear_rows[1], has_rear[1])),
+        ((front_rows[:2], has_front[:2]), (rear_rows[:2], has_rear[:2])),
+        ((front_rows[2], has_front[2]), (rear_rows[2], has_rear[2])),
         params,
         exact,
     )
@@ -284,13 +280,13 @@ def idm_act(
     # 4. IDM on the current lane, and on the target lane while changing.
     which = jnp.where(
         new_target == v.target_lane_index, 3,
-        jnp.where(new_target == lane, 1, jnp.where(new_target < lane, 0, 2)),
+        jnp.where(new_target == lane, 2, jnp.where(new_target < lane, 0, 1)),
     )  # fmt: skip
     target_rows, has_target_front = front_rows[0], has_front[0]
     for k in (1, 2, 3):
         target_rows = jnp.where((which == k)[:, None], front_rows[k], target_rows)
         has_target_front = jnp.where(which == k, has_front[k], has_target_front)
-    acc = acceleration(self_free, table, front_rows[1], True, has_front[1], params, exact)
+    acc = acceleration(self_free, table, front_rows[2], True, has_front[2], params, exact)
     acc_target = acceleration(self_free, table, target_rows, True, has_target_front, params, exact)
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)

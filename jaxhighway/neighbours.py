@@ -74,8 +74,8 @@ def lane_neighbours(position: Array, lanes_count: int) -> tuple[Array, Array]:
         lanes_count: number of lanes (static).
 
     Returns:
-        (front, rear): (lanes_count, num_vehicles) int32 sorted positions, front[l, p]
-        = num_vehicles and rear[l, p] = -1 where there is none. The front is the
+        (front, rear): (num_vehicles, lanes_count) int32 sorted positions, front[p, l]
+        = num_vehicles and rear[p, l] = -1 where there is none. The front is the
         smallest s_q >= s_p, the rear the largest s_q < s_p, among vehicles q != p
         within 3 m of lane l's centre, with highway-env's tie rules.
 
@@ -115,7 +115,7 @@ def lane_neighbours(position: Array, lanes_count: int) -> tuple[Array, Array]:
     )
     next_after = jnp.concatenate([next_on[1:], jnp.full((1, lanes_count), n, jnp.int32)])
     front = jnp.where(front == pos[:, None], next_after, front)
-    return front.T, rear.T
+    return front, rear
 
 
 @struct.dataclass
@@ -124,13 +124,11 @@ class NeighbourIndex:
 
     Attributes:
         order: (num_vehicles,) slots in (x ascending, slot descending) order.
-        rank: (num_vehicles,) position of each slot in `order`.
-        packed: (num_lanes, num_vehicles) int32, (front << 16) | (rear + 1) of each
-            sorted position (see `lane_neighbours`).
+        packed: (num_vehicles, num_lanes) int32, (front << 16) | (rear + 1) of each
+            slot, as sorted positions (see `lane_neighbours`).
     """
 
     order: Array
-    rank: Array
     packed: Array
 
 
@@ -140,8 +138,9 @@ def neighbour_index(position: Array, order: Array, lanes_count: int) -> Neighbou
     if n >= 2**15:
         raise ValueError(f"num_vehicles must be < 32768 for the packed index, got {n}")
     front, rear = lane_neighbours(position[order], lanes_count)
-    rank = jnp.zeros(n, jnp.int32).at[order].set(jnp.arange(n, dtype=jnp.int32))
-    return NeighbourIndex(order, rank, (front << 16) | (rear + 1))
+    # Scattered back to slot order in one go (row width is nearly free on XLA:CPU).
+    packed = jnp.zeros((n, lanes_count), jnp.int32).at[order].set((front << 16) | (rear + 1))
+    return NeighbourIndex(order, packed)
 
 
 @jax.named_scope("neighbours.neighbour_positions")
@@ -156,9 +155,9 @@ def neighbour_positions(index: NeighbourIndex, lane: Array) -> tuple[Array, Arra
         (front, rear): (..., num_vehicles) int32 positions in `index.order`, front =
         num_vehicles and rear = -1 where there is none.
     """
-    n = index.rank.shape[0]
-    # A flat 1-D gather: XLA:CPU's 2-D index gathers are ~2x slower.
-    packed = index.packed.reshape(-1)[lane * n + index.rank]
+    packed = jnp.broadcast_to(index.packed[:, 0], lane.shape)
+    for k in range(1, index.packed.shape[1]):
+        packed = jnp.where(lane == k, index.packed[:, k], packed)
     return packed >> 16, (packed & 0xFFFF) - 1
 
 
