@@ -235,7 +235,6 @@ def idm_act(
     front, rear = neighbour_positions(index, lanes)  # (4, num_vehicles)
     rear = rear[:3]  # followers on the target lane are never needed
     direction = v.direction if direction is None else direction
-    # The barrier keeps XLA from recomputing the table inside each consumer.
     table = idm_table(v, params, direction)
     sorted_table = table[index.order]
     front_rows = sorted_table[jnp.minimum(front, n - 1)]  # (4, num_vehicles, 7)

@@ -300,6 +300,9 @@ def test_steering_and_speed_control():
     got_acc = jax.jit(jctrl.speed_control)(c["v"], c["target_speed"])
     H.assert_close("steering_control", got_steer, want_steer, inputs=c)
     H.assert_close("speed_control", got_acc, want_acc, inputs=c)
+    # What the frame loop uses: the tangent, from identities instead of arctan/tan.
+    got_tan = jax.jit(jctrl.steering_tangent)(pos, c["h"], c["v"], c["lane"])
+    H.assert_close("steering_tangent", got_tan, np.tan(want_steer), inputs=c)
 
 
 @pytest.mark.parametrize(
