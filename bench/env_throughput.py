@@ -214,15 +214,59 @@ def build_rollout(env, num_envs: int, num_steps: int):
     return rollout
 
 
+def shard_rollout(rollout, num_devices: int):
+    """``rollout`` run by each of ``num_devices`` CPU devices on its share of the envs.
+
+    ``jax.shard_map`` splits the state and observations along the env axis; every
+    device gets its own action key and its own stats (summed by ``total_stats``).
+    """
+    from jax.sharding import PartitionSpec as P
+
+    import jaxhighway.cpu
+
+    envs = P(jaxhighway.cpu.ENV_AXIS)
+
+    def local(carry, params):
+        key, state, obs, stats = carry
+        stats = jax.tree.map(lambda x: x[0], stats)
+        key, state, obs, stats = rollout((key[0], state, obs, stats), params)
+        return key[None], state, obs, jax.tree.map(lambda x: x[None], stats)
+
+    return jax.shard_map(
+        local,
+        mesh=jaxhighway.cpu.env_mesh(jax.devices()[:num_devices]),
+        in_specs=(envs, P()),
+        out_specs=envs,
+        check_vma=False,
+    )
+
+
+def shard_carry(carry, num_devices: int):
+    """A rollout carry with one action key and one stats entry per device."""
+    key, state, obs, stats = carry
+    keys = jax.random.split(key, num_devices)
+    stats = jax.tree.map(lambda x: jnp.broadcast_to(x, (num_devices, *x.shape)), stats)
+    return keys, state, obs, stats
+
+
+def total_stats(carry) -> dict[str, int]:
+    return {k: int(jnp.sum(v)) for k, v in carry[3].items()}
+
+
 def bench_jaxhighway(
     env, params, batch, case: str, num_envs: int, num_steps: int, args, log
 ) -> dict[str, Any]:
     """Compiles and times one (setup, num_envs, T) combination.
 
-    ``batch`` is ``reset_batch``'s output for at least ``num_envs`` envs.
+    ``batch`` is ``reset_batch``'s output for at least ``num_envs`` envs. With more than
+    one CPU device and ``num_envs`` divisible by their number, the envs are split
+    across the devices (see ``jaxhighway.cpu``).
     """
+    devices = args.cpu_devices if num_envs % args.cpu_devices == 0 else 1
     carry = initial_carry(*batch, num_envs, args.seed)
-    rollout = build_rollout(env, num_envs, num_steps)
+    rollout = build_rollout(env, num_envs // devices, num_steps)
+    carry = shard_carry(carry, devices)
+    rollout = shard_rollout(rollout, devices)
 
     t0 = time.perf_counter()
     compiled = (
@@ -238,7 +282,7 @@ def bench_jaxhighway(
         carry = jax.block_until_ready(compiled(carry, params))
         first_run_s.append(time.perf_counter() - t0)
 
-    episodes_before = int(carry[3]["episodes"])
+    episodes_before = total_stats(carry)["episodes"]
     env_steps = num_envs * num_steps
     walls = []
     for r in range(args.repeats):
@@ -249,7 +293,7 @@ def bench_jaxhighway(
             f"      run {r + 1}/{args.repeats}: {walls[-1]:.3f} s "
             f"({env_steps / walls[-1]:,.0f} env-steps/s)"
         )
-    episodes = int(carry[3]["episodes"]) - episodes_before
+    episodes = total_stats(carry)["episodes"] - episodes_before
     rates = [env_steps / w for w in walls]
     return {
         "env": case,
@@ -373,7 +417,9 @@ def tables(report: dict[str, Any]) -> str:
         f"{hw['versions'].get('envpool')}, python {hw['versions']['python']}",
         f"- load average at start {hw['load_avg_start']}, at end {hw.get('load_avg_end')}",
         f"- median of {report['args']['repeats']} timed runs; random actions, auto-reset "
-        f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs",
+        f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, split across "
+        f"{report['args']['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
+        f"where num_envs divides (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`)",
         f"- total wall time {report['total_wall_s']:.0f} s",
         "",
         "## jaxhighway",
@@ -438,6 +484,17 @@ def _out_paths(out: str) -> tuple[Path, Path]:
 # ------------------------------------------------------------------------- main
 
 
+def _cpu_only() -> bool:
+    """Whether JAX will run on the CPU (decided without starting a backend)."""
+    import importlib.util
+
+    platforms = os.environ.get("JAX_PLATFORMS", "")
+    if platforms:
+        return platforms.split(",")[0] == "cpu"
+    plugins = ("jax_cuda12_plugin", "jax_cuda13_plugin", "jax_rocm60_plugin", "libtpu")
+    return not any(importlib.util.find_spec(m) for m in plugins)
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         description=__doc__.splitlines()[0],
@@ -488,6 +545,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     parser.add_argument(
         "--envpool-steps", type=int, default=50, help="batched step calls per repeat for EnvPool"
     )
+    parser.add_argument(
+        "--cpu-devices",
+        type=int,
+        default=None,
+        help="XLA host devices the envs are split across (jaxhighway.cpu.use_cpu_cores; "
+        "default: one per usable core on the CPU backend, 1 elsewhere)",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--out",
@@ -504,6 +568,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict[str, Any]:
     args = parse_args(argv)
+    import jaxhighway.cpu
+
+    if args.cpu_devices is None:
+        args.cpu_devices = jaxhighway.cpu.usable_cores() if _cpu_only() else 1
+    jaxhighway.cpu.use_cpu_cores(args.cpu_devices)
+    if args.cpu_devices > len(jax.devices()):
+        raise SystemExit(f"--cpu-devices {args.cpu_devices}: only {len(jax.devices())} devices")
     t_start = time.perf_counter()
 
     def log(msg: str) -> None:

@@ -1,0 +1,73 @@
+"""`jaxhighway.cpu`: splitting an env batch across single-threaded CPU devices.
+
+The device count is fixed when XLA's CPU backend starts, so the split runs in a fresh
+subprocess.
+"""
+
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+import jaxhighway.cpu
+
+SPLIT_CHECK = textwrap.dedent(
+    """
+    import jaxhighway.cpu
+    assert jaxhighway.cpu.use_cpu_cores(2) == 2
+    import jax, jax.numpy as jnp
+    import numpy as np
+    from jax.sharding import PartitionSpec as P
+    import jaxhighway
+    assert len(jax.devices()) == 2, jax.devices()
+    env, params = jaxhighway.make("highway-v0", {"vehicles_count": 12})
+    num_envs = 4
+    obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(
+        jax.random.split(jax.random.key(0), num_envs), params)
+    step = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+
+    def rollout(state, actions, keys, params):
+        def body(state, inputs):
+            action, key = inputs
+            obs, state, reward, term, trunc, info = step(key, state, action, params)
+            return state, (obs, reward)
+        return jax.lax.scan(body, state, (actions, keys))
+
+    actions = jax.random.randint(jax.random.key(2), (6, num_envs), 0, 5)
+    keys = jax.random.split(jax.random.key(1), (6, num_envs))
+    envs, steps_envs = P(jaxhighway.cpu.ENV_AXIS), P(None, jaxhighway.cpu.ENV_AXIS)
+    split = jax.jit(jax.shard_map(
+        rollout, mesh=jaxhighway.cpu.env_mesh(), in_specs=(envs, steps_envs, steps_envs, P()),
+        out_specs=(envs, steps_envs), check_vma=False))
+    got = split(state, actions, keys, params)
+    want = jax.jit(rollout)(state, actions, keys, params)
+    assert {d for leaf in jax.tree.leaves(got) for d in leaf.devices()} == set(jax.devices())
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    try:
+        jaxhighway.cpu.use_cpu_cores(2)
+    except RuntimeError as e:
+        assert "before JAX initialises" in str(e)
+    else:
+        raise AssertionError("use_cpu_cores after backend start must raise")
+    print("split ok")
+    """
+)
+
+
+def test_split_across_cpu_devices_matches_one_device():
+    """With the batch split over 2 host devices, every env's trajectory (state,
+    observations, rewards over 6 steps with auto-reset) equals the one-device run."""
+    out = subprocess.run(
+        [sys.executable, "-c", SPLIT_CHECK], capture_output=True, text=True, timeout=600
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "split ok" in out.stdout
+
+
+def test_use_cpu_cores_rejects_bad_counts():
+    with pytest.raises(ValueError, match="num_devices must be >= 1"):
+        jaxhighway.cpu.use_cpu_cores(0)
+    assert jaxhighway.cpu.use_cpu_cores(1) == 1  # one device: nothing to change
+    assert jaxhighway.cpu.usable_cores() >= 1
