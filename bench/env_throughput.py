@@ -181,7 +181,7 @@ def initial_carry(obs, state, num_envs: int, seed: int):
     return jax.random.key(seed + 1), state, obs, stats
 
 
-def build_rollout(env, num_envs: int, num_steps: int):
+def build_rollout(env, num_envs: int, num_steps: int, chunk_envs: int = 0):
     """``rollout(carry, params)``: one ``lax.scan`` of ``num_steps`` steps.
 
     Each step draws random actions and steps the ``num_envs`` vmapped envs
@@ -191,8 +191,17 @@ def build_rollout(env, num_envs: int, num_steps: int):
     episodes. ``params`` is an argument, not a compile-time constant, as in
     training code.
     """
+    import jaxhighway.cpu
+
     action_shape = (num_envs, *env.action_shape)
-    step = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+    vmapped = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+
+    def step(keys, state, actions, params):
+        if chunk_envs < 1:
+            return vmapped(keys, state, actions, params)
+        return jaxhighway.cpu.chunked(lambda k, s, a: vmapped(k, s, a, params), chunk_envs)(
+            keys, state, actions
+        )
 
     def rollout(carry, params):
         def body(carry, _):
@@ -264,7 +273,7 @@ def bench_jaxhighway(
     """
     devices = args.cpu_devices if num_envs % args.cpu_devices == 0 else 1
     carry = initial_carry(*batch, num_envs, args.seed)
-    rollout = build_rollout(env, num_envs // devices, num_steps)
+    rollout = build_rollout(env, num_envs // devices, num_steps, args.chunk_envs)
     carry = shard_carry(carry, devices)
     rollout = shard_rollout(rollout, devices)
 
@@ -419,7 +428,8 @@ def tables(report: dict[str, Any]) -> str:
         f"- median of {report['args']['repeats']} timed runs; random actions, auto-reset "
         f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, split across "
         f"{report['args']['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
-        f"where num_envs divides (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`)",
+        f"where num_envs divides, each in sequential chunks of {report['args']['chunk_envs']} "
+        f"envs (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`)",
         f"- total wall time {report['total_wall_s']:.0f} s",
         "",
         "## jaxhighway",
@@ -552,6 +562,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         help="XLA host devices the envs are split across (jaxhighway.cpu.use_cpu_cores; "
         "default: one per usable core on the CPU backend, 1 elsewhere)",
     )
+    parser.add_argument(
+        "--chunk-envs",
+        type=int,
+        default=64,
+        help="each device steps its envs in sequential chunks of this many "
+        "(jaxhighway.cpu.chunked); 0: all at once",
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument(
         "--out",
@@ -563,6 +580,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         parser.error("--repeats and --steps must be >= 1, --warmup >= 0")
     if any(n < 1 for n in args.num_envs):
         parser.error("--num-envs must be >= 1")
+    if args.chunk_envs < 0 or (args.cpu_devices is not None and args.cpu_devices < 1):
+        parser.error("--chunk-envs must be >= 0 and --cpu-devices >= 1")
     return args
 
 

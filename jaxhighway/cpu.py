@@ -76,3 +76,33 @@ def use_cpu_cores(num_devices: int | None = None) -> int:
 def env_mesh(devices=None) -> Mesh:
     """1-D mesh with axis `ENV_AXIS` over `devices` (default: all of `jax.devices()`)."""
     return Mesh(np.asarray(jax.devices() if devices is None else devices), (ENV_AXIS,))
+
+
+def chunked(fn, chunk_size: int):
+    """`fn` over the leading (env) axis of its arguments in sequential chunks.
+
+    `fn` maps batched pytrees (leading axis = envs) to batched pytrees, e.g. a vmapped
+    `env.step_auto_reset` with `params` closed over. The batch is cut into chunks of
+    `chunk_size` envs that `jax.lax.map` steps one after the other, so that one chunk's
+    ~20 per-vehicle arrays stay in the CPU caches through the frame loop (highway-v0 at
+    1024 envs on 2 cores: ~10.8k -> ~12.5k env-steps/s with chunks of 64). Batches
+    not larger than `chunk_size`, or not divisible by it, run in one piece.
+
+    Raises:
+        ValueError: `chunk_size` < 1.
+    """
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+
+    def run(*args):
+        n = jax.tree.leaves(args)[0].shape[0]
+        if n <= chunk_size or n % chunk_size:
+            return fn(*args)
+
+        def split(x):
+            return x.reshape(n // chunk_size, chunk_size, *x.shape[1:])
+
+        out = jax.lax.map(lambda a: fn(*a), jax.tree.map(split, args))
+        return jax.tree.map(lambda x: x.reshape(n, *x.shape[2:]), out)
+
+    return run

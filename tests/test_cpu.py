@@ -71,3 +71,31 @@ def test_use_cpu_cores_rejects_bad_counts():
         jaxhighway.cpu.use_cpu_cores(0)
     assert jaxhighway.cpu.use_cpu_cores(1) == 1  # one device: nothing to change
     assert jaxhighway.cpu.usable_cores() >= 1
+
+
+def test_chunked_step_equals_one_batch():
+    """Stepping 8 envs as 4 sequential chunks of 2 gives the same trajectories, bit for
+    bit, as one batch of 8."""
+    import jax
+    import numpy as np
+
+    import jaxhighway
+
+    env, params = jaxhighway.make("highway-v0", {"vehicles_count": 12})
+    num_envs = 8
+    _, state = jax.vmap(env.reset_env, in_axes=(0, None))(
+        jax.random.split(jax.random.key(0), num_envs), params
+    )
+    vmapped = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+
+    def step(keys, state, actions):
+        return vmapped(keys, state, actions, params)
+
+    keys = jax.random.split(jax.random.key(1), num_envs)
+    actions = jax.random.randint(jax.random.key(2), (num_envs,), 0, 5)
+    want = jax.jit(step)(keys, state, actions)
+    got = jax.jit(jaxhighway.cpu.chunked(step, 2))(keys, state, actions)
+    for g, w in zip(jax.tree.leaves(got), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(g), np.asarray(w))
+    with pytest.raises(ValueError, match="chunk_size must be >= 1"):
+        jaxhighway.cpu.chunked(step, 0)
