@@ -13,10 +13,11 @@ def float_dtype() -> jnp.dtype:
 def compiler_options() -> dict[str, bool] | None:
     """XLA options for jitting code that steps jaxhighway envs (pass to `jax.jit`).
 
-    On CPU, XLA's newer fusion emitters make the simulator's many small per-frame kernels
-    ~40% slower for highway-v0 (measured 2,890 -> 4,100 env-steps/s at 1024 envs on 2
-    cores); turning them off is numerically neutral. None on other backends. Call it
-    after choosing the platform: it initialises the default backend.
+    On CPU it turns off XLA's newer fusion emitters, which made the simulator's earlier
+    per-frame kernels ~40% slower for highway-v0 (2,890 vs 4,100 env-steps/s at 1024
+    envs on 2 cores); with the current kernels the two are within this machine's
+    run-to-run noise (+-15%). Numerically neutral. None on other backends. Call it after
+    choosing the platform: it initialises the default backend.
     """
     if jax.default_backend() == "cpu":
         return {"xla_cpu_use_fusion_emitters": False}
