@@ -248,7 +248,6 @@ def idm_act(
 
     # 2. MOBIL for acting vehicles whose timer fired (left, then right: right wins).
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
-
     candidate = lane[None, :] + jnp.array([-1, 1])[:, None]  # (2, num_vehicles)
     s, r = local_coordinates(v.position[None], candidate)
     recommended = mobil(
