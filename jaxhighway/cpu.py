@@ -5,7 +5,9 @@ On XLA:CPU one device runs each of the simulator's many small per-frame kernels 
 over the cores, and the splitting and joining cost about as much as the cores gain (about
 1.7 of 2 cores busy). With one single-threaded host device per core, each core steps its
 own share of the envs with no synchronisation until the end: highway-v0 at 1024 envs on
-2 cores ran ~2x as fast (5.3k -> 11k env-steps/s, `bench/env_throughput.py`).
+2 cores ran ~2x as fast (about 5.3k -> 10.3k env-steps/s in alternating runs; with
+`chunked` as well, `bench/env_throughput.py` measured 4,376 on one device and 10,753 on
+two).
 
     import jaxhighway.cpu
     jaxhighway.cpu.use_cpu_cores()        # before anything touches a JAX array
@@ -85,8 +87,8 @@ def chunked(fn, chunk_size: int):
     `env.step_auto_reset` with `params` closed over. The batch is cut into chunks of
     `chunk_size` envs that `jax.lax.map` steps one after the other, so that one chunk's
     ~20 per-vehicle arrays stay in the CPU caches through the frame loop (highway-v0 at
-    1024 envs on 2 cores: ~10.8k -> ~12.5k env-steps/s with chunks of 64). Batches
-    not larger than `chunk_size`, or not divisible by it, run in one piece.
+    1024 envs on 2 cores, alternating runs: ~10.8k -> ~12.5k env-steps/s with chunks of
+    64). Batches not larger than `chunk_size`, or not divisible by it, run in one piece.
 
     Raises:
         ValueError: `chunk_size` < 1.

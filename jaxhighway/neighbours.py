@@ -4,7 +4,8 @@ slot for the front vehicle and to the earlier slot for the rear vehicle.
 
 Instead of highway-env's O(N) scan per query (O(N^2) per frame), the vehicles are kept
 sorted by (x ascending, slot descending) and each lane's front and rear vehicle of every
-sorted position is found with two O(N * lanes) prefix scans; a query is then one gather.
+sorted position is found with two O(N * lanes) prefix scans and scattered back to slot
+order, packed in one row per vehicle; a query is then a select among the lanes.
 In that order the tie rules fall out exactly: the front of p is the first on-lane vehicle
 at or after the start of p's run of equal x (skipping p), and the rear is the last
 on-lane vehicle before it. XLA:CPU's gathers cost ~4 ns per index whatever the row width,
