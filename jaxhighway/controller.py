@@ -13,6 +13,7 @@ from jaxhighway.constants import (
     LENGTH,
     MAX_STEERING_ANGLE,
 )
+from jaxhighway import trig
 from jaxhighway.numerics import arcsin, elementwise
 from jaxhighway.road import local_coordinates
 from jaxhighway.utils import divide, not_zero, wrap_to_pi
@@ -26,9 +27,11 @@ def _slip_sine(
     # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
     lane_future_heading = 0.0
     lateral_speed_command = -KP_LATERAL * r
-    heading_command = arcsin(jnp.clip(lateral_speed_command / not_zero(speed), -1, 1), exact)
+    sine_command = jnp.clip(lateral_speed_command / not_zero(speed), -1, 1)
+    # XLA:CPU's arcsin costs ~15 ns per element; the polynomial one ~1 ns.
+    heading_command = arcsin(sine_command, exact) if exact else trig.arcsin(sine_command)
     heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
-    heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading)
+    heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading, exact)
     return jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
 
 

@@ -13,7 +13,7 @@ from jax.experimental import checkify
 from jaxhighway.actions import action_in_range, apply_meta_action
 from jaxhighway.collisions import handle_collisions
 from jaxhighway.controller import speed_control, steering_tangent
-from jaxhighway.kinematics import step_kinematics
+from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.mobil import idm_act
 from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
@@ -148,14 +148,15 @@ class HighwayEnv:
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
             v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact)
-            direction = v.direction
+            direction = heading_direction(v.heading, exact)
             order = resort(v.position[:, 0], order)
             v, overflow = handle_collisions(
                 v, order, dt, self.collision_window, self.max_collision_pairs, exact, direction
             )
             return (v, order, direction), overflow
 
-        carry = (vehicles, initial_order(vehicles.position[:, 0]), vehicles.direction)
+        direction = heading_direction(vehicles.heading, exact)
+        carry = (vehicles, initial_order(vehicles.position[:, 0]), direction)
         (vehicles, _, _), overflow = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles, jnp.any(overflow)
 

@@ -5,11 +5,23 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jaxhighway import trig
 from jaxhighway.constants import LENGTH, MAX_SPEED, MIN_SPEED
 from jaxhighway.numerics import elementwise
 from jaxhighway.road import closest_lane_index
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import divide
+
+
+def heading_direction(heading: Array, exact: bool = False) -> Array:
+    """(..., 2) unit vectors (cos, sin) of headings (...,) [rad].
+
+    `exact`: XLA's cos and sin (bitwise NumPy's in float64); otherwise the polynomial
+    ones of `jaxhighway.trig` (within an ulp, ~10x cheaper on XLA:CPU).
+    """
+    if exact:
+        return jnp.stack([jnp.cos(heading), jnp.sin(heading)], axis=-1)
+    return jnp.stack(trig.cos_sin(heading), axis=-1)
 
 
 def clip_actions(
@@ -96,5 +108,5 @@ def step_kinematics(
         crashed=crashed,
         impact=jnp.zeros_like(v.impact),
         has_impact=jnp.zeros_like(v.has_impact),
-        lane_index=closest_lane_index(position, heading, lanes_count),
+        lane_index=closest_lane_index(position, heading, lanes_count, exact),
     )

@@ -44,19 +44,22 @@ def is_reachable_from(s: Array, r: Array) -> Array:
     return (jnp.abs(r) <= 2 * LANE_WIDTH) & ((s >= 0) & (s < LANE_LENGTH + VEHICLE_LENGTH_MARGIN))
 
 
-def closest_lane_index(position: Array, heading: Array, lanes_count: int) -> Array:
+def closest_lane_index(
+    position: Array, heading: Array, lanes_count: int, exact: bool = False
+) -> Array:
     """Lane id minimising `distance_with_heading`, first argmin on ties (int32, (...,)).
 
     Args:
         position: (..., 2) [m].
         heading: (...,) [rad].
         lanes_count: number of lanes (static).
+        exact: NumPy's remainder in `wrap_to_pi`.
 
     Source: highway_env/road/road.py::RoadNetwork.get_closest_lane_index
     """
     lanes = jnp.arange(lanes_count, dtype=jnp.int32)
     s, r = local_coordinates(position[..., None, :], lanes)  # (..., num_lanes)
-    angle = jnp.abs(wrap_to_pi(heading))[..., None]
+    angle = jnp.abs(wrap_to_pi(heading, exact))[..., None]
     dist = jnp.abs(r) + jnp.maximum(s - LANE_LENGTH, 0) + jnp.maximum(0 - s, 0) + 1.0 * angle
     return jnp.argmin(dist, axis=-1).astype(jnp.int32)
 

@@ -1,5 +1,7 @@
 """Elementwise helpers. Port of highway_env/utils.py (highway-env 1.12.1)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 from jax import Array
@@ -10,18 +12,36 @@ def float_dtype() -> jnp.dtype:
     return jax.dtypes.canonicalize_dtype(jnp.float64)
 
 
-def compiler_options() -> dict[str, bool] | None:
+@functools.cache
+def cpu_has_avx512() -> bool:
+    """Whether this machine's CPU has AVX-512 (read from /proc/cpuinfo; False elsewhere)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("flags") and " avx512f" in line for line in f)
+    except OSError:
+        return False
+
+
+def compiler_options() -> dict[str, bool | int] | None:
     """XLA options for jitting code that steps jaxhighway envs (pass to `jax.jit`).
 
-    On CPU it turns off XLA's newer fusion emitters, which made the simulator's earlier
-    per-frame kernels ~40% slower for highway-v0 (2,890 vs 4,100 env-steps/s at 1024
-    envs on 2 cores); with the current kernels the two are within this machine's
-    run-to-run noise (+-15%). Numerically neutral. None on other backends. Call it after
-    choosing the platform: it initialises the default backend.
+    On CPU:
+    - XLA's newer fusion emitters are off: they made the simulator's earlier per-frame
+      kernels ~40% slower for highway-v0 (2,890 vs 4,100 env-steps/s at 1024 envs on 2
+      cores); with the current kernels they are ~5% slower.
+    - On CPUs with AVX-512, 512-bit vectors are preferred (XLA's default is 256): the
+      frame loop's elementwise kernels ran ~7% faster on the 2-core dev Xeon (one core,
+      alternating runs: ~341-354 vs ~364 ms for 512 envs x 2 steps).
+
+    Neither changes results. None on other backends. Call it after choosing the
+    platform: it initialises the default backend.
     """
-    if jax.default_backend() == "cpu":
-        return {"xla_cpu_use_fusion_emitters": False}
-    return None
+    if jax.default_backend() != "cpu":
+        return None
+    options: dict[str, bool | int] = {"xla_cpu_use_fusion_emitters": False}
+    if cpu_has_avx512():
+        options["xla_cpu_prefer_vector_width"] = 512
+    return options
 
 
 def lmap(v: Array, x: tuple, y: tuple) -> Array:
@@ -61,9 +81,23 @@ def not_zero(x: Array, eps: float = 1e-2) -> Array:
     return jnp.where(jnp.abs(x) > eps, x, jnp.where(x >= 0, eps, -eps).astype(x.dtype))
 
 
-def wrap_to_pi(x: Array) -> Array:
+def wrap_to_pi(x: Array, exact: bool = False) -> Array:
     """Wrap an angle to [-pi, pi) with a floor modulo.
+
+    With `exact`, NumPy's `(x + pi) % (2 pi) - pi` (XLA's remainder, bitwise NumPy's).
+    Otherwise without XLA:CPU's remainder (~15 ns per element, ~10x this): for |x| < 3 pi
+    (every heading the simulator meets) NumPy's own steps, y = x + pi shifted by at most
+    one period, bit for bit; beyond, y - 2 pi floor(y / 2 pi), within a few ulp.
 
     Source: highway_env/utils.py::wrap_to_pi
     """
-    return jnp.mod(x + jnp.pi, 2 * jnp.pi) - jnp.pi
+    period = 2 * jnp.pi
+    if exact:
+        return jnp.mod(x + jnp.pi, period) - jnp.pi
+    # The barriers stop XLA from folding (x + pi) - 2 pi into x - pi, which rounds
+    # differently.
+    y = jax.lax.optimization_barrier(x + jnp.pi)
+    near = jnp.where(y < 0, y + period, jnp.where(y >= period, y - period, y))
+    far = y - period * jnp.floor(y * (1 / period))
+    wrapped = jnp.where((y >= -period) & (y < 2 * period), near, far)
+    return jax.lax.optimization_barrier(wrapped) - jnp.pi
