@@ -44,6 +44,7 @@ def hardware_info() -> dict[str, Any]:
         "versions": versions,
         "platform": platform.platform(),
         "xla_flags": os.environ.get("XLA_FLAGS"),
+        "compiler_options": jaxhighway.compiler_options(),
         "load_avg_start": load_avg(),
     }
 
@@ -84,7 +85,8 @@ def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: 
         f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, split across "
         f"{report['args']['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
         f"where num_envs divides, each in sequential chunks of {report['args']['chunk_envs']} "
-        f"envs (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`)",
+        f"envs (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`); jit compiler options "
+        f"`{hw.get('compiler_options')}` (`jaxhighway.compiler_options()`)",
         f"- total wall time {report['total_wall_s']:.0f} s",
         "",
         "## jaxhighway",
