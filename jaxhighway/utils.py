@@ -33,8 +33,10 @@ def compiler_options() -> dict[str, bool | int] | None:
       frame loop's elementwise kernels ran ~7% faster on the 2-core dev Xeon (one core,
       alternating runs: ~341-354 vs ~364 ms for 512 envs x 2 steps).
 
-    Neither changes results. None on other backends. Call it after choosing the
-    platform: it initialises the default backend.
+    float64 results are the same bits either way (checked on 64-env rollouts of the three
+    benchmark setups); float32 ones differ in the last bit at some steps with the vector
+    width, as between any two CPUs with different vector units. None on other backends.
+    Call it after choosing the platform: it initialises the default backend.
     """
     if jax.default_backend() != "cpu":
         return None
