@@ -6,6 +6,7 @@ import math
 import jax.numpy as jnp
 from jax import Array
 
+from jaxhighway import trig
 from jaxhighway.constants import (
     KP_A,
     KP_HEADING,
@@ -13,7 +14,6 @@ from jaxhighway.constants import (
     LENGTH,
     MAX_STEERING_ANGLE,
 )
-from jaxhighway import trig
 from jaxhighway.numerics import arcsin, elementwise
 from jaxhighway.road import local_coordinates
 from jaxhighway.utils import divide, not_zero, wrap_to_pi

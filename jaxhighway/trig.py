@@ -3,8 +3,8 @@
 XLA:CPU evaluates `sin`, `cos` and `arcsin` at ~7-18 ns per element, against ~0.5 ns for
 a multiply-add; the frame loop needs one (cos, sin) of every heading and one arcsin per
 vehicle per frame. These are the textbook reductions with Taylor polynomials long enough
-for the dtype (float64: about 1 ulp; float32: about 1 ulp of float32), so they agree
-with NumPy to rounding, not bit for bit. `bit_exact` runs never use them.
+for the dtype (within 2 ulp of NumPy in float64 and float32, `tests/test_trig.py`), so
+they agree with NumPy to rounding, not bit for bit. `bit_exact` runs never use them.
 """
 
 import math

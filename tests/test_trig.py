@@ -58,7 +58,8 @@ def test_wrap_to_pi_equals_numpy_bitwise_below_three_pi(x64, exact):
     rng = np.random.default_rng(1)
     x = np.concatenate([
         rng.uniform(-3 * np.pi + 1e-9, 3 * np.pi - 1e-9, 20000),
-        np.nextafter(np.pi * np.arange(-2, 3), np.inf), np.nextafter(np.pi * np.arange(-2, 3), -np.inf),
+        np.nextafter(np.pi * np.arange(-2, 3), np.inf),
+        np.nextafter(np.pi * np.arange(-2, 3), -np.inf),
     ])  # fmt: skip
     want = np.array([hwu.wrap_to_pi(float(a)) for a in x])
     got = np.asarray(jax.jit(lambda a: ju.wrap_to_pi(a, exact))(x))
