@@ -1,11 +1,13 @@
 """DiscreteMetaAction for MDP vehicles. Port of highway_env/envs/common/action.py::
 DiscreteMetaAction and highway_env/vehicle/controller.py::MDPVehicle.act (highway-env 1.12.1).
 
-Out-of-range action ids (under jit no error can be raised) act as IDLE; a checked env
-raises instead (see `HighwayEnv`).
+Action ids that are not an integer in [0, num_actions) (under jit no error can be raised:
+out of range, a non-integral float, NaN) act as IDLE; a checked env raises instead (see
+`HighwayEnv`).
 """
 
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from jaxhighway.constants import FASTER, IDLE, LANE_LEFT, LANE_RIGHT, SLOWER
@@ -27,9 +29,72 @@ def meta_action_table(config: EnvConfig) -> tuple[int, ...]:
     return (SLOWER, IDLE, FASTER)
 
 
+IDLE_ID = 1  # the action id of IDLE in every DiscreteMetaAction space (ACTIONS_ALL/LAT/LONGI)
+
+
 def action_in_range(action: Array, config: EnvConfig) -> Array:
-    """Whether each action id is in [0, num_actions) (bool, same shape)."""
-    return (action >= 0) & (action < config.num_actions)
+    """Whether each action is an integer id in [0, num_actions) (bool, same shape).
+
+    Floats count when they hold an integral value (3.0), as highway-env's `int(action)`
+    of such a float; 3.7, NaN and infinities do not.
+    """
+    action = jnp.asarray(action)
+    valid = (action >= 0) & (action < config.num_actions)
+    if jnp.issubdtype(action.dtype, jnp.floating):
+        valid = valid & (action == jnp.round(action))
+    return valid
+
+
+def action_ids(action: Array, config: EnvConfig, num_agents: int) -> Array:
+    """(num_agents,) int32 action ids of the controlled vehicles, invalid ids as -1.
+
+    `action` is () (every agent, or the only agent) or (num_agents,); with a single-agent
+    action space and several controlled vehicles, highway-env's DiscreteMetaAction drives
+    only the first one and the others keep their targets (`act(None)`), which is IDLE.
+
+    Raises:
+        ValueError: `action` of another shape, or not numeric (static checks, so they
+            also run under jit).
+    """
+    action = jnp.asarray(action)
+    error = action_type_error(action.shape, action.dtype, config, num_agents)
+    if error:
+        raise ValueError(error)
+    ids = jnp.where(action_in_range(action, config), action, -1).astype(jnp.int32)
+    if config.multi_agent_action:
+        return jnp.broadcast_to(ids, (num_agents,))
+    return jnp.full((num_agents,), IDLE_ID, jnp.int32).at[0].set(ids.reshape(()))
+
+
+def action_type_error(shape, dtype, config: EnvConfig, num_agents: int) -> str | None:
+    """Why an action of this shape and dtype is refused, or None if it is accepted.
+
+    Accepted: numbers or bools of shape (num_agents,) or () with MultiAgentAction, else
+    () or (1,).
+    """
+    shapes = ((num_agents,), ()) if config.multi_agent_action else ((), (1,))
+    numeric = np.issubdtype(dtype, np.number) or np.dtype(dtype) == np.bool_
+    if tuple(shape) in shapes and numeric:
+        return None
+    return (
+        f"action of shape {tuple(shape)} and dtype {np.dtype(dtype)} is not allowed; "
+        f"expected integer ids in [0, {config.num_actions - 1}] of shape "
+        f"{' or '.join(str(s) for s in shapes)}"
+    )
+
+
+def check_action(action, config: EnvConfig, num_agents: int) -> None:
+    """Raise ValueError unless `action` holds integer ids in [0, num_actions) of an
+    accepted shape (host-side, on concrete values)."""
+    a = np.asarray(action)
+    error = action_type_error(a.shape, a.dtype, config, num_agents)
+    if error:
+        raise ValueError(error)
+    if not np.all(np.asarray(action_in_range(a, config))):
+        raise ValueError(
+            f"action {a.tolist()!r} is not allowed; DiscreteMetaAction ids are integers "
+            f"in [0, {config.num_actions - 1}]"
+        )
 
 
 def apply_meta_action(

@@ -2,15 +2,16 @@
 Port of highway_env/envs/common/abstract.py::AbstractEnv.step/_simulate and
 highway_env/envs/highway_env.py::HighwayEnv (highway-env 1.12.1)."""
 
+import functools
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
-from jax.experimental import checkify
+from jax._src import core as jax_core
 
-from jaxhighway.actions import action_in_range, apply_meta_action
+from jaxhighway.actions import action_ids, apply_meta_action, check_action
 from jaxhighway.collisions import handle_collisions
 from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import heading_direction, step_kinematics
@@ -30,8 +31,10 @@ class HighwayEnv:
     - Observation: Kinematics, float32 (obs_vehicles, num_features), or
       (num_agents, obs_vehicles, num_features) with MultiAgentObservation.
     - Action: DiscreteMetaAction ids, int () or (num_agents,) with MultiAgentAction
-      (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER). Out-of-range ids act as
-      IDLE; with `checked=True`, `step` raises instead.
+      (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER). Without MultiAgentAction
+      the action drives the first controlled vehicle only and the others keep their
+      targets, as in highway-env. Ids that are not an integer in range act as IDLE; with
+      `checked=True`, `step` raises instead.
     - Reward: highway-env's reward, per controlled vehicle (agent 0 is highway-env's).
     - terminated: per agent, crashed (sticky) or off-road with `offroad_terminal`.
     - truncated: per agent, time >= duration, or the episode ended (see
@@ -41,6 +44,10 @@ class HighwayEnv:
       the last observation in `info["final_observation"]`.
     - With `bit_exact=True` (see `jaxhighway.make`), float64 runs round every operation
       as highway-env's NumPy code does.
+
+    `reset` and `step` follow gymnax's contract: call them at top level (they are jitted
+    with `jaxhighway.compiler_options()`) or inside your own `jit`/`vmap`/`lax.scan`/
+    `shard_map` (they are then traced into your computation), with the same results.
 
     Example:
         >>> env, params = jaxhighway.make("highway-v0")
@@ -65,12 +72,17 @@ class HighwayEnv:
         # `collisions.handle_collisions`).
         self.collision_window = 8
         self.max_collision_pairs = 16
+        # Top-level calls compile with the CPU options; XLA accepts compiler options only
+        # on a top-level jit, so calls from inside a trace use plain jits.
         options = compiler_options()
         self._reset = jax.jit(self.reset_env, compiler_options=options)
-        self._step = jax.jit(self.step_auto_reset, compiler_options=options)
-        self._checked_step = jax.jit(
-            checkify.checkify(self.step_auto_reset), compiler_options=options
+        # A checked env checks top-level calls on the host, before and after the step.
+        self._step = jax.jit(
+            functools.partial(self._step_auto_reset, device_checks=False),
+            compiler_options=options,
         )
+        self._traced_reset = jax.jit(self.reset_env)
+        self._traced_step = jax.jit(self.step_auto_reset)
 
     def _key(self):
         return (
@@ -123,9 +135,11 @@ class HighwayEnv:
         return self.observe(state), state
 
     def observe(self, state: EnvState) -> Array:
-        """Kinematics observation of every agent (no agent axis in single-agent mode)."""
+        """Kinematics observation of every agent, or of the first controlled vehicle only
+        (no agent axis) in single-agent mode, as highway-env."""
+        observers = self.controlled if self.multi_agent else self.controlled[:1]
         obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
-            state.vehicles, jnp.asarray(self.controlled), self.env_config, self.bit_exact
+            state.vehicles, jnp.asarray(observers), self.env_config, self.bit_exact
         )
         return obs if self.multi_agent else obs[0]
 
@@ -164,25 +178,23 @@ class HighwayEnv:
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
         """One env step (policy period) without auto-reset. `key` is unused (dynamics are
-        deterministic) and kept for API symmetry."""
+        deterministic) and kept for API symmetry. A checked env raises from a host
+        callback on a bad action or a collision overflow."""
+        return self._step_env(key, state, action, params, self.checked)
+
+    def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
-        action = jnp.broadcast_to(jnp.asarray(action, jnp.int32), (self.num_agents,))
-        if self.checked:
-            checkify.check(
-                jnp.all(action_in_range(action, c)),
-                f"action out of range: must be ints in [0, {c.num_actions - 1}]",
-            )
+        ids = action_ids(action, c, self.num_agents)
+        if device_checks:
+            bad_action = functools.partial(_raise_if_bad_action, c, self.num_agents)
+            jax.debug.callback(bad_action, jnp.any(ids < 0), action)
         # 1. Time advances before simulating; the action sets targets on frame 0.
         time = state.time + 1 / c.policy_frequency
-        vehicles = apply_meta_action(state.vehicles, self.controlled, action, params, c)
+        vehicles = apply_meta_action(state.vehicles, self.controlled, ids, params, c)
         vehicles, overflow = self._simulate(vehicles, params)
-        if self.checked:
-            checkify.check(
-                ~overflow,
-                "collision broad phase overflow: vehicles packed so densely that some "
-                "pairs may not have been tested (see collisions.handle_collisions)",
-            )
+        if device_checks:
+            jax.debug.callback(_raise_if_overflow, overflow)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state)
         components = reward_components(vehicles, self.controlled, params, c.lanes_count)
@@ -214,27 +226,40 @@ class HighwayEnv:
 
     # ------------------------------------------------------------------ jitted API
     def reset(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
-        """Sample a new episode (jitted)."""
-        return self._reset(key, params)
+        """Sample a new episode (jitted; also callable inside the caller's transformations)."""
+        if _top_level():
+            return self._reset(key, params)
+        return self._traced_reset(key, params)
 
     def step(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """One env step with auto-reset (jitted); `info["final_observation"]` is the
-        pre-reset obs."""
+        """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs.
+
+        Jitted, and callable inside the caller's `jit`/`vmap`/`scan`/`shard_map`. With
+        `checked=True`, a bad action or a collision broad-phase overflow raises: a
+        `ValueError` at top level, an error raised from a host callback (a
+        `JaxRuntimeError` carrying the same message) inside a trace.
+        """
+        if not _top_level():
+            return self._traced_step(key, state, action, params)
         if self.checked:
-            err, out = self._checked_step(key, state, action, params)
-            err.throw()
-            return out
-        return self._step(key, state, action, params)
+            check_action(action, self.env_config, self.num_agents)
+        out = self._step(key, state, action, params)
+        if self.checked:
+            _raise_if_overflow(out[-1]["collision_overflow"])
+        return out
 
     def step_auto_reset(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """Un-jitted `step`, for use inside the caller's own jit/vmap/scan."""
+        """`step` without its jit (the function `step` compiles)."""
+        return self._step_auto_reset(key, state, action, params, self.checked)
+
+    def _step_auto_reset(self, key, state, action, params, device_checks: bool):
         key_step, key_reset = jax.random.split(key)
-        obs_st, state_st, reward, terminated, truncated, info = self.step_env(
-            key_step, state, action, params
+        obs_st, state_st, reward, terminated, truncated, info = self._step_env(
+            key_step, state, action, params, device_checks
         )
         obs_re, state_re = self.reset_env(key_reset, params)
         done = info["done"]
@@ -242,3 +267,21 @@ class HighwayEnv:
         obs = jnp.where(done, obs_re, obs_st)
         info["final_observation"] = obs_st
         return obs, state, reward, terminated, truncated, info
+
+
+def _top_level() -> bool:
+    """Whether no JAX transformation is tracing the caller (its arguments are concrete)."""
+    return jax_core.trace_state_clean()
+
+
+def _raise_if_bad_action(config: EnvConfig, num_agents: int, bad, action) -> None:
+    if np.any(bad):
+        check_action(action, config, num_agents)
+
+
+def _raise_if_overflow(overflow) -> None:
+    if np.any(overflow):
+        raise ValueError(
+            "collision broad phase overflow: vehicles packed so densely that some pairs "
+            "may not have been tested (see collisions.handle_collisions)"
+        )

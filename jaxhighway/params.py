@@ -10,6 +10,7 @@ import copy
 import dataclasses
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from flax import struct
@@ -209,6 +210,13 @@ class EnvParams:
         target_speeds: (num_target_speeds,) MDPVehicle speed grid [m/s].
         speed_limit: lane speed limit [m/s] (traffic spawn speeds, IDM target clip).
         idm, mobil: traffic behaviour constants.
+        policy_frequency: [Hz], static (not a leaf): the env step period, for
+            `max_steps_in_episode`.
+
+    `replace` casts new values to the dtype of the field they replace (so
+    `params.replace(duration=10.0)` does not retrace a jitted function) and refuses a
+    vector field of another length (`target_speeds` must keep the config's grid size) or
+    a concrete non-finite value. Leading batch axes (for `vmap`) are allowed.
     """
 
     duration: Array
@@ -226,6 +234,43 @@ class EnvParams:
     speed_limit: Array
     idm: IDMParams
     mobil: MOBILParams
+    policy_frequency: float = struct.field(pytree_node=False, default=1)
+
+    @property
+    def max_steps_in_episode(self) -> Array:
+        """Env steps until the time limit truncates the episode, ceil(duration x
+        policy_frequency) (int32; gymnax's name, read by gymnax clients)."""
+        return jnp.ceil(self.duration * self.policy_frequency).astype(jnp.int32)
+
+
+# Fields whose last axis is part of the value (its length is fixed by the config).
+VECTOR_FIELDS = ("reward_speed_range", "target_speeds", "delta_range")
+
+
+def _checked_replace(self, **updates):
+    """`dataclasses.replace` with each new value cast to the dtype of the value it replaces
+    (see `EnvParams`)."""
+    cast = {}
+    for name, value in updates.items():
+        old = getattr(self, name)
+        if name not in {f.name for f in dataclasses.fields(self)} or not hasattr(old, "dtype"):
+            cast[name] = value  # nested params and static fields: as given
+            continue
+        new = jnp.asarray(value, old.dtype)
+        if name in VECTOR_FIELDS and (new.ndim < 1 or new.shape[-1] != old.shape[-1]):
+            raise ValueError(
+                f"params.{name} must keep its last axis of length {old.shape[-1]} (set by the "
+                f"config); got shape {new.shape}"
+            )
+        if not isinstance(new, jax.core.Tracer) and jnp.issubdtype(new.dtype, jnp.floating):
+            if not np.all(np.isfinite(np.asarray(new))):
+                raise ValueError(f"params.{name} must be finite; got {value!r}")
+        cast[name] = new
+    return dataclasses.replace(self, **cast)
+
+
+for _cls in (IDMParams, MOBILParams, EnvParams):
+    _cls.replace = _checked_replace
 
 
 def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int = 10) -> dict:
@@ -466,5 +511,6 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
             lane_change_max_braking_imposed=scalar(2.0),
             lane_change_delay=scalar(1.0),
         ),
+        policy_frequency=cfg["policy_frequency"],
     )
     return env_config, params

@@ -171,9 +171,12 @@ def test_checked_env_raises_on_out_of_range_actions():
     obs, state = env.reset(jax.random.key(0), params)
     out = env.step(jax.random.key(1), state, jnp.asarray(4, jnp.int32), params)  # valid: fine
     assert np.isfinite(np.asarray(out[0])).all()
-    for a in (5, -1):
-        with pytest.raises(Exception, match=re.escape("out of range")):
-            env.step(jax.random.key(1), state, jnp.asarray(a, jnp.int32), params)
+    for a in (5, -1, 3.7, float("nan")):
+        with pytest.raises(ValueError, match=re.escape("ids are integers in [0, 4]")):
+            env.step(jax.random.key(1), state, a, params)
+    # Inside the caller's jit the check runs in a host callback and still raises.
+    with pytest.raises(Exception, match=re.escape("ids are integers in [0, 4]")):
+        jax.block_until_ready(jax.jit(env.step)(jax.random.key(1), state, 5, params))
 
 
 def test_multi_agent_out_of_range_action_is_idle_for_that_agent_only():
