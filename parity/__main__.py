@@ -53,6 +53,9 @@ SUITE = {
         "highway-fast-v0",
         {"lanes_count": 5, "policy_frequency": 2, "ego_spacing": 1.2, "duration": 20},
     ),
+    # Two controlled vehicles with a single-agent action and observation: highway-env
+    # drives, observes and rewards the first only; the second keeps its targets.
+    "2-controlled-single-action": ("highway-v0", {"controlled_vehicles": 2, "vehicles_count": 10}),
 }
 
 

@@ -23,9 +23,9 @@ SPLIT_CHECK = textwrap.dedent(
     assert len(jax.devices()) == 2, jax.devices()
     env, params = jaxhighway.make("highway-v0", {"vehicles_count": 12})
     num_envs = 4
-    obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(
+    obs, state = jax.vmap(env.reset, in_axes=(0, None))(
         jax.random.split(jax.random.key(0), num_envs), params)
-    step = jax.vmap(env.step_auto_reset, in_axes=(0, 0, 0, None))
+    step = jax.vmap(env.step, in_axes=(0, 0, 0, None))  # the public step, inside shard_map
 
     def rollout(state, actions, keys, params):
         def body(state, inputs):
@@ -57,8 +57,9 @@ SPLIT_CHECK = textwrap.dedent(
 
 
 def test_split_across_cpu_devices_matches_one_device():
-    """With the batch split over 2 host devices, every env's trajectory (state,
-    observations, rewards over 6 steps with auto-reset) equals the one-device run."""
+    """With the batch split over 2 host devices (`env.step` inside `shard_map`), every
+    env's trajectory (state, observations, rewards over 6 steps with auto-reset) equals
+    the one-device run."""
     out = subprocess.run(
         [sys.executable, "-c", SPLIT_CHECK], capture_output=True, text=True, timeout=600
     )

@@ -23,6 +23,11 @@ CASES = {
     # A short time limit, so that truncation happens inside the compared window.
     "highway-fast-v0-duration-6": ("highway-fast-v0", {"duration": 6}, [3], 8),
     "multi-agent-K3": ("highway-v0", H.MULTI_AGENT, [0, 1], 10),
+    # Single-agent action and observation with 2 controlled vehicles: highway-env drives,
+    # observes and rewards the first; the second keeps its targets.
+    "two-controlled-single-action": (
+        "highway-v0", {"controlled_vehicles": 2, "vehicles_count": 10}, [0, 1, 2], 10
+    ),
 }
 
 POS_TOL = 1e-6  # [m]; also used for heading [rad] and speed [m/s]
