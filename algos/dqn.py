@@ -39,7 +39,7 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos.common import RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
-from jaxhighway.params import resolve_config
+from jaxhighway.config import resolve_config
 
 NAME = "dqn"
 

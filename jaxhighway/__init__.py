@@ -1,8 +1,9 @@
 """jaxhighway: highway-env's highway driving as pure JAX functions."""
 
 import jaxhighway.adapters  # noqa: F401  (registers the "jaxhighway/..." Gymnasium ids)
+from jaxhighway.config import multi_agent_config
 from jaxhighway.env import HighwayEnv
-from jaxhighway.params import EnvConfig, EnvParams, multi_agent_config
+from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.registration import make
 from jaxhighway.render import render
 from jaxhighway.seeding import reset_from_highway_seed

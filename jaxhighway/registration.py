@@ -4,9 +4,10 @@ from typing import Any
 
 import jax
 
+from jaxhighway.config import resolve_config
 from jaxhighway.env import HighwayEnv
 from jaxhighway.numerics import BIT_EXACT_XLA_FLAG, fma_contraction_off
-from jaxhighway.params import EnvParams, build, resolve_config
+from jaxhighway.params import EnvParams, build
 
 
 def make(

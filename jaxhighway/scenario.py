@@ -49,7 +49,7 @@ def build_vehicles(
     speed = speed.astype(f)
     mdp_index = speed_to_index(speed, params.target_speeds)
     target_speed = jnp.where(is_controlled, params.target_speeds[mdp_index], speed)
-    timer = jnp.mod((position[:, 0] + position[:, 1]) * jnp.pi, 1.0)
+    timer = jnp.mod((position[:, 0] + position[:, 1]) * jnp.pi, params.mobil.lane_change_delay)
     n = config.num_vehicles
     return Vehicles(
         position=position,

@@ -35,9 +35,10 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from jaxhighway.config import IDM_VEHICLE
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.env import HighwayEnv
-from jaxhighway.params import IDM_VEHICLE, EnvParams, near_split
+from jaxhighway.params import EnvParams, near_split
 from jaxhighway.scenario import spawn_layout
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
@@ -78,6 +79,7 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
     ego_spacing = _host_float("ego_spacing", params.ego_spacing, cfg["ego_spacing"])
     density = _host_float("vehicles_density", params.vehicles_density, cfg["vehicles_density"])
     speed_limit = float(_scalar("speed_limit", params.speed_limit))
+    lane_change_delay = float(_scalar("lane_change_delay", params.mobil.lane_change_delay))
     delta_range = np.asarray(params.idm.delta_range, np.float64)
     if delta_range.shape != (2,):
         raise ValueError(f"params.idm.delta_range has shape {delta_range.shape}, expected (2,)")
@@ -133,7 +135,7 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
     # IDMVehicle.__init__: timer = (np.sum(position) * np.pi) % LANE_CHANGE_DELAY.
     timer = np.array(
         [
-            0.0 if ctl else (np.sum(p) * np.pi) % 1.0
+            0.0 if ctl else (np.sum(p) * np.pi) % lane_change_delay
             for p, ctl in zip(position, is_controlled, strict=True)
         ],
         np.float64,

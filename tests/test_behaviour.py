@@ -188,7 +188,7 @@ OBS_CONFIGS = {
     "default": {},
     "all_features_absolute_see_behind": {
         "observation": {"type": "Kinematics",
-                        "features": list(jaxhighway.params.KINEMATICS_FEATURES),
+                        "features": list(jaxhighway.config.KINEMATICS_FEATURES),
                         "absolute": True, "see_behind": True, "vehicles_count": 8, "clip": False},
     },
     "unnormalized_intentions": {

@@ -58,12 +58,12 @@ def test_unknown_nested_key(config, bad, allowed):
 
 
 @pytest.mark.parametrize("key,value,allowed", [
-    ("lanes_count", 0, ">= 1"),
-    ("lanes_count", -2, ">= 1"),
+    ("lanes_count", 0, "[1, 256]"),
+    ("lanes_count", -2, "[1, 256]"),
     ("lanes_count", 2.5, "int"),
-    ("vehicles_count", -1, ">= 0"),
-    ("controlled_vehicles", 0, ">= 1"),
-    ("controlled_vehicles", -1, ">= 1"),
+    ("vehicles_count", -1, "[0, "),
+    ("controlled_vehicles", 0, "[1, "),
+    ("controlled_vehicles", -1, "[1, "),
     ("simulation_frequency", 0, "> 0"),
     ("simulation_frequency", -15, "> 0"),
     ("policy_frequency", 0, "> 0"),
@@ -106,12 +106,15 @@ def test_edge_values_that_are_valid():
 
 
 # =========================================================================== NotImplementedError
+def test_unknown_features_name_the_allowed_ones():
+    _raises(ValueError, {"observation": {"type": "Kinematics", "features": ["x", "speed"]}},
+            "speed", "presence")  # fmt: skip
+    inner = {"type": "Kinematics", "features": ["x", "acc"]}
+    _raises(ValueError, {"observation": {"type": "MultiAgentObservation",
+                                         "observation_config": inner}}, "acc")  # fmt: skip
+
+
 @pytest.mark.parametrize("config,fragments", [
-    ({"observation": {"type": "Kinematics", "features": ["presence", "x", "speed"]}},
-     ["speed", "presence"]),
-    ({"observation": {"type": "MultiAgentObservation",
-                      "observation_config": {"type": "Kinematics", "features": ["x", "acc"]}}},
-     ["acc"]),
     ({"observation": {"type": "OccupancyGrid"}}, ["OccupancyGrid", "Kinematics"]),
     ({"observation": {"type": "TimeToCollision"}}, ["TimeToCollision", "Kinematics"]),
     ({"observation": {"type": "GrayscaleObservation"}}, ["GrayscaleObservation", "Kinematics"]),
@@ -119,7 +122,7 @@ def test_edge_values_that_are_valid():
     ({"action": {"type": "DiscreteAction"}}, ["DiscreteAction", "DiscreteMetaAction"]),
     ({"action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}}},
      ["ContinuousAction"]),
-], ids=["feature", "multi_feature", "occupancy", "ttc", "grayscale", "continuous", "discrete",
+], ids=["occupancy", "ttc", "grayscale", "continuous", "discrete",
         "multi_continuous"])  # fmt: skip
 def test_unsupported_features_and_types(config, fragments):
     _raises(NotImplementedError, config, *fragments)

@@ -21,7 +21,7 @@ from pettingzoo import ParallelEnv
 
 import jaxhighway
 from jaxhighway.adapters._common import IDLE, agent_names, as_multi_agent, jitted
-from jaxhighway.adapters.gymnasium_env import _key_from, _no_render, single_spaces
+from jaxhighway.adapters.gymnasium_env import _check_actions, _key_from, _no_render, single_spaces
 
 
 class JaxHighwayParallelEnv(ParallelEnv):
@@ -83,10 +83,10 @@ class JaxHighwayParallelEnv(ParallelEnv):
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}; agents: {self.possible_agents}")
             if agent in live:
-                act = int(act)
-                if not 0 <= act < n:
-                    raise ValueError(f"action {act} of {agent} out of range 0..{n - 1}")
-                a[self._index[agent]] = act
+                try:
+                    a[self._index[agent]] = _check_actions(act, (), n)
+                except ValueError as e:
+                    raise ValueError(f"{agent}: {e}") from None
         obs, self._state, reward, terminated, truncated, info = self._step_fn(
             self._key, self._state, a, self.params
         )

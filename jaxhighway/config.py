@@ -1,0 +1,393 @@
+"""highway-env config dicts: defaults, resolution and validation.
+
+Port of `default_config()` in highway_env/envs/common/abstract.py and envs/highway_env.py
+and of the observation/action types' options (highway-env 1.12.1). `resolve_config` takes
+the same nested dict as highway-env's `configure()`, fills in the defaults and checks every
+value before anything is traced: a value highway-env would reject, or one that cannot give
+a finite simulation, raises a `ValueError` naming the key and its allowed values; an option
+of highway-env's that jaxhighway does not implement raises `NotImplementedError`.
+"""
+
+import copy
+import math
+from typing import Any
+
+import numpy as np
+
+ENV_IDS = ("highway-v0", "highway-fast-v0")
+
+IDM_VEHICLE = "highway_env.vehicle.behavior.IDMVehicle"
+
+KINEMATICS_FEATURES = (
+    "presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h",
+    "cos_d", "sin_d", "long_off", "lat_off", "ang_off",
+)  # fmt: skip
+
+KINEMATICS_DEFAULTS = {
+    "type": "Kinematics",
+    "features": ["presence", "x", "y", "vx", "vy"],
+    "vehicles_count": 5,
+    "features_range": None,
+    "absolute": False,
+    "order": "sorted",
+    "normalize": True,
+    "clip": True,
+    "see_behind": False,
+    "observe_intentions": False,
+    "include_obstacles": True,
+}
+
+DISCRETE_META_DEFAULTS = {
+    "type": "DiscreteMetaAction",
+    "longitudinal": True,
+    "lateral": True,
+    "target_speeds": [20.0, 25.0, 30.0],
+}
+
+# Keys of jaxhighway's own (not highway-env's), with their defaults.
+EXTRA_DEFAULTS = {
+    # When a multi-agent episode ends: "agent_0" (as highway-env: agent 0 crashed or
+    # off-road-terminal), "any" or "all" controlled vehicles done.
+    "multi_agent_termination": "agent_0",
+}
+TERMINATION_MODES = ("agent_0", "any", "all")
+
+HIGHWAY_DEFAULTS: dict[str, Any] = {
+    "observation": {"type": "Kinematics"},
+    "action": {"type": "DiscreteMetaAction"},
+    "simulation_frequency": 15,
+    "policy_frequency": 1,
+    "other_vehicles_type": IDM_VEHICLE,
+    "screen_width": 600,
+    "screen_height": 150,
+    "centering_position": [0.3, 0.5],
+    "scaling": 5.5,
+    "show_trajectories": False,
+    "render_agent": True,
+    "offscreen_rendering": True,
+    "manual_control": False,
+    "real_time_rendering": False,
+    "neighbour_vehicles_connected_lanes": False,
+    "lanes_count": 4,
+    "vehicles_count": 50,
+    "controlled_vehicles": 1,
+    "initial_lane_id": None,
+    "duration": 40,
+    "ego_spacing": 2,
+    "vehicles_density": 1,
+    "collision_reward": -1,
+    "right_lane_reward": 0.1,
+    "high_speed_reward": 0.4,
+    "lane_change_reward": 0,
+    "reward_speed_range": [20, 30],
+    "normalize_reward": True,
+    "offroad_terminal": False,
+}
+FAST_OVERRIDES = {
+    "simulation_frequency": 5,
+    "lanes_count": 3,
+    "vehicles_count": 20,
+    "duration": 30,
+    "ego_spacing": 1.5,
+}
+RENDER_ONLY_KEYS = (
+    "screen_width", "screen_height", "centering_position", "scaling",
+    "show_trajectories", "render_agent", "offscreen_rendering", "real_time_rendering",
+)  # fmt: skip
+
+
+# highway-env's type names, to tell an unsupported type from a misspelt one.
+HIGHWAY_ENV_OBSERVATIONS = (
+    "Kinematics", "TimeToCollision", "OccupancyGrid", "KinematicsGoal",
+    "GrayscaleObservation", "AttributesObservation", "MultiAgentObservation",
+    "TupleObservation", "LidarObservation", "ExitObservation",
+)  # fmt: skip
+HIGHWAY_ENV_ACTIONS = (
+    "DiscreteMetaAction",
+    "DiscreteAction",
+    "ContinuousAction",
+    "MultiAgentAction",
+)
+
+BOOL_KEYS = (
+    "normalize_reward", "offroad_terminal", "show_trajectories", "render_agent",
+    "manual_control", "real_time_rendering", "neighbour_vehicles_connected_lanes",
+)  # fmt: skip
+
+# Bounds that keep one env's arrays finite in size: the neighbour index packs slot ids in
+# 16 bits; the frame loop is unrolled into a scan of this many frames per env step.
+MAX_VEHICLES = 2**15 - 1
+MAX_LANES = 256
+MAX_FRAMES_PER_STEP = 1000
+
+
+def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int = 10) -> dict:
+    """highway-env config of K controlled vehicles with MultiAgentAction of
+    DiscreteMetaAction and MultiAgentObservation of Kinematics (defaults: the 3 + 10 setup)."""
+    return {
+        "controlled_vehicles": controlled_vehicles,
+        "vehicles_count": vehicles_count,
+        "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+        "observation": {
+            "type": "MultiAgentObservation",
+            "observation_config": {"type": "Kinematics"},
+        },
+    }
+
+
+# --------------------------------------------------------------------------- value checks
+def _fail(where: str, key: str, value: Any, allowed: str):
+    raise ValueError(f"{where}[{key!r}]={value!r} is not allowed; {allowed}")
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, int | np.integer) and not isinstance(v, bool | np.bool_)
+
+
+def _is_real(v: Any) -> bool:
+    """A finite int or float (not a bool, not NaN or infinite)."""
+    ok = isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+    return ok and math.isfinite(float(v))
+
+
+def _int(cfg: dict, key: str, lo: int, hi: int, where: str = "config") -> int:
+    value = cfg[key]
+    if not (_is_int(value) and lo <= value <= hi):
+        _fail(where, key, value, f"it must be an int in [{lo}, {hi}]")
+    return int(value)
+
+
+def _real(cfg: dict, key: str, positive: bool = False, where: str = "config") -> float:
+    value = cfg[key]
+    if not (_is_real(value) and (not positive or value > 0)):
+        _fail(where, key, value, f"it must be a finite number{' > 0' if positive else ''}")
+    return float(value)
+
+
+def _bool(cfg: dict, key: str, where: str = "config", none: bool = False) -> bool | None:
+    """A bool (or the ints 0 and 1); strings such as "False" are refused, not truthy."""
+    value = cfg[key]
+    if none and value is None:
+        return None
+    if isinstance(value, bool | np.bool_) or (_is_int(value) and value in (0, 1)):
+        return bool(value)
+    return _fail(where, key, value, f"it must be True or False{' or None' if none else ''}")
+
+
+def _pair(cfg: dict, key: str, where: str = "config", distinct: bool = True) -> list[float]:
+    """Two finite numbers (different ones with `distinct`: a range [low, high])."""
+    value = cfg[key]
+    if (
+        isinstance(value, str | bytes | dict)
+        or not hasattr(value, "__len__")
+        or len(value) != 2
+        or not all(_is_real(v) for v in value)
+        or (distinct and value[0] == value[1])
+    ):
+        what = "[low, high]: two different finite numbers" if distinct else "two finite numbers"
+        _fail(where, key, value, f"it must be {what}")
+    return [float(v) for v in value]
+
+
+def _check_keys(given: dict, allowed: dict, where: str) -> None:
+    unknown = sorted(set(given) - set(allowed), key=str)
+    if unknown:
+        raise ValueError(f"unknown {where} key(s) {unknown}; allowed keys: {sorted(allowed)}")
+
+
+def _type_dict(value: Any, where: str, known: tuple[str, ...]) -> dict:
+    """A copy of an observation/action config dict, checked to name a type."""
+    if not isinstance(value, dict) or not isinstance(value.get("type"), str):
+        raise ValueError(
+            f"{where} must be a dict with a 'type' key (one of {list(known)}); got {value!r}"
+        )
+    return copy.deepcopy(dict(value))
+
+
+def _unsupported(where: str, kind: str, known: tuple[str, ...], supported: str):
+    if kind not in known:
+        raise ValueError(f"unknown {where} type {kind!r}; highway-env's types: {list(known)}")
+    raise NotImplementedError(f"{where} type {kind!r} is not supported yet; supported: {supported}")
+
+
+# --------------------------------------------------------------------------- observation
+def _resolve_kinematics(inner: dict) -> dict:
+    where = "observation"
+    _check_keys(inner, KINEMATICS_DEFAULTS, where)
+    cfg = {**copy.deepcopy(KINEMATICS_DEFAULTS), **inner}
+    features = cfg["features"]
+    if features is None or (isinstance(features, list | tuple) and len(features) == 0):
+        features = list(KINEMATICS_DEFAULTS["features"])  # `features or self.FEATURES`
+    if isinstance(features, str) or not isinstance(features, list | tuple):
+        _fail(
+            where,
+            "features",
+            features,
+            f"it must be a list of names from {list(KINEMATICS_FEATURES)}",
+        )
+    bad = [f for f in features if f not in KINEMATICS_FEATURES]
+    if bad:
+        _fail(where, "features", features,
+              f"unknown feature(s) {bad}; allowed: {list(KINEMATICS_FEATURES)}")  # fmt: skip
+    cfg["features"] = list(features)
+    _int(cfg, "vehicles_count", 2, MAX_VEHICLES, where)
+    for key in ("absolute", "normalize", "clip", "see_behind", "observe_intentions",
+                "include_obstacles"):  # fmt: skip
+        cfg[key] = _bool(cfg, key, where)
+    if cfg["order"] != "sorted":
+        if cfg["order"] == "shuffled":
+            raise NotImplementedError("observation order='shuffled' is not supported; use 'sorted'")
+        _fail(where, "order", cfg["order"], "allowed: 'sorted' (highway-env also has 'shuffled')")
+    fr = cfg["features_range"]
+    if fr is not None:
+        if not isinstance(fr, dict):
+            _fail(where, "features_range", fr, "it must be None or a dict {feature: [lo, hi]}")
+        for name in fr:
+            if name not in KINEMATICS_FEATURES:
+                allowed = list(KINEMATICS_FEATURES)
+                _fail(where, "features_range", fr, f"unknown feature {name!r}; allowed: {allowed}")
+        # highway-env's `if not self.features_range` gives {} its default ranges too.
+        cfg["features_range"] = {k: _pair(fr, k, "observation features_range") for k in fr} or None
+    return cfg
+
+
+def _resolve_observation(obs_cfg: Any) -> dict:
+    obs_cfg = _type_dict(obs_cfg, "config['observation']", HIGHWAY_ENV_OBSERVATIONS)
+    if obs_cfg["type"] == "MultiAgentObservation":
+        _check_keys(obs_cfg, {"type": 0, "observation_config": 0}, "observation")
+        inner = obs_cfg.get("observation_config", {"type": "Kinematics"})
+        inner = _type_dict(inner, "observation['observation_config']", HIGHWAY_ENV_OBSERVATIONS)
+        if inner["type"] == "MultiAgentObservation":
+            raise ValueError("observation_config cannot itself be a MultiAgentObservation")
+        return {"type": "MultiAgentObservation", "observation_config": _resolve_observation(inner)}
+    if obs_cfg["type"] != "Kinematics":
+        _unsupported("observation", obs_cfg["type"], HIGHWAY_ENV_OBSERVATIONS,
+                     "'Kinematics' (optionally inside 'MultiAgentObservation')")  # fmt: skip
+    return _resolve_kinematics(obs_cfg)
+
+
+# --------------------------------------------------------------------------- action
+def _resolve_discrete_meta(inner: dict) -> dict:
+    where = "action"
+    _check_keys(inner, DISCRETE_META_DEFAULTS, where)
+    cfg = {**copy.deepcopy(DISCRETE_META_DEFAULTS), **inner}
+    cfg["lateral"], cfg["longitudinal"] = (
+        _bool(cfg, "lateral", where),
+        _bool(cfg, "longitudinal", where),
+    )
+    if not (cfg["lateral"] or cfg["longitudinal"]):
+        raise ValueError("action: 'lateral' and 'longitudinal' cannot both be False")
+    ts = cfg["target_speeds"]
+    if ts is None:  # MDPVehicle.DEFAULT_TARGET_SPEEDS
+        ts = list(DISCRETE_META_DEFAULTS["target_speeds"])
+    if (
+        isinstance(ts, str | bytes | dict)
+        or not hasattr(ts, "__len__")
+        or len(ts) < 2
+        or not all(_is_real(v) for v in ts)
+        or ts[0] == ts[-1]
+    ):
+        _fail(where, "target_speeds", ts,
+              "it must be a list of >= 2 finite speeds [m/s] whose first and last differ "
+              "(MDPVehicle.speed_to_index maps speeds linearly between them)")  # fmt: skip
+    cfg["target_speeds"] = [float(v) for v in ts]
+    return cfg
+
+
+def _resolve_action(act_cfg: Any) -> dict:
+    act_cfg = _type_dict(act_cfg, "config['action']", HIGHWAY_ENV_ACTIONS)
+    if act_cfg["type"] == "MultiAgentAction":
+        _check_keys(act_cfg, {"type": 0, "action_config": 0}, "action")
+        inner = act_cfg.get("action_config", {"type": "DiscreteMetaAction"})
+        inner = _type_dict(inner, "action['action_config']", HIGHWAY_ENV_ACTIONS)
+        if inner["type"] == "MultiAgentAction":
+            raise ValueError("action_config cannot itself be a MultiAgentAction")
+        return {"type": "MultiAgentAction", "action_config": _resolve_action(inner)}
+    if act_cfg["type"] != "DiscreteMetaAction":
+        _unsupported("action", act_cfg["type"], HIGHWAY_ENV_ACTIONS,
+                     "'DiscreteMetaAction' (optionally inside 'MultiAgentAction')")  # fmt: skip
+    return _resolve_discrete_meta(act_cfg)
+
+
+# --------------------------------------------------------------------------- env config
+def resolve_config(env_id: str, config: dict | None = None) -> dict:
+    """Merge a highway-env style config over the env's defaults and validate it.
+
+    Returns:
+        The resolved dict (every key, defaults filled in, values normalised: bools as
+        bools, a negative `initial_lane_id` counted from the last lane as Python indexing
+        does in highway-env).
+
+    Raises:
+        ValueError: unknown env id or key, or a value out of its allowed range.
+        NotImplementedError: a highway-env option jaxhighway does not support yet.
+    """
+    if env_id not in ENV_IDS:
+        raise ValueError(f"unknown env id {env_id!r}; allowed: {list(ENV_IDS)}")
+    if config is not None and not isinstance(config, dict):
+        raise ValueError(f"config must be a dict of highway-env keys or None; got {config!r}")
+    defaults = {**copy.deepcopy(HIGHWAY_DEFAULTS), **EXTRA_DEFAULTS}
+    if env_id == "highway-fast-v0":
+        defaults.update(FAST_OVERRIDES)
+    config = dict(config or {})
+    _check_keys(config, defaults, "config")
+    cfg = {**defaults, **copy.deepcopy(config)}
+    cfg["observation"] = _resolve_observation(cfg["observation"])
+    cfg["action"] = _resolve_action(cfg["action"])
+
+    lanes = _int(cfg, "lanes_count", 1, MAX_LANES)
+    _int(cfg, "vehicles_count", 0, MAX_VEHICLES - 1)
+    _int(cfg, "controlled_vehicles", 1, MAX_VEHICLES - cfg["vehicles_count"])
+    sim = _real(cfg, "simulation_frequency", positive=True)
+    policy = _real(cfg, "policy_frequency", positive=True)
+    if policy > sim:
+        _fail("config", "policy_frequency", policy, f"it must be <= simulation_frequency ({sim})")
+    if sim // policy > MAX_FRAMES_PER_STEP:
+        _fail("config", "simulation_frequency", sim,
+              f"at most {MAX_FRAMES_PER_STEP} frames per env step "
+              f"(simulation_frequency // policy_frequency)")  # fmt: skip
+    for key in ("duration", "ego_spacing", "vehicles_density"):
+        _real(cfg, key, positive=True)
+    lane_id = cfg["initial_lane_id"]
+    if lane_id is not None:
+        if not (_is_int(lane_id) and -lanes <= lane_id < lanes):
+            _fail("config", "initial_lane_id", lane_id,
+                  f"it must be None or an int in [{-lanes}, {lanes - 1}] (negative ids count "
+                  "from the last lane, as highway-env's list indexing does)")  # fmt: skip
+        cfg["initial_lane_id"] = int(lane_id) % lanes
+    for key in ("collision_reward", "right_lane_reward", "high_speed_reward", "lane_change_reward"):
+        _real(cfg, key)
+    cfg["reward_speed_range"] = _pair(cfg, "reward_speed_range")
+    for key in BOOL_KEYS:
+        cfg[key] = _bool(cfg, key)
+    cfg["offscreen_rendering"] = _bool(cfg, "offscreen_rendering", none=True)
+    if cfg["normalize_reward"] and (
+        cfg["collision_reward"] == cfg["high_speed_reward"] + cfg["right_lane_reward"]
+    ):
+        _fail("config", "collision_reward", cfg["collision_reward"],
+              "with normalize_reward it must differ from high_speed_reward + right_lane_reward "
+              "(the normalisation divides by their difference)")  # fmt: skip
+    if cfg["multi_agent_termination"] not in TERMINATION_MODES:
+        _fail("config", "multi_agent_termination", cfg["multi_agent_termination"],
+              f"allowed: {list(TERMINATION_MODES)}")  # fmt: skip
+    for key in ("screen_width", "screen_height"):
+        _int(cfg, key, 1, 2**14)
+    _real(cfg, "scaling", positive=True)
+    cfg["centering_position"] = _pair(cfg, "centering_position", distinct=False)
+    vtype = cfg["other_vehicles_type"]
+    if not isinstance(vtype, str):
+        _fail(
+            "config",
+            "other_vehicles_type",
+            vtype,
+            f"it must be a class path such as {IDM_VEHICLE!r}",
+        )
+    if vtype != IDM_VEHICLE:
+        raise NotImplementedError(
+            f"other_vehicles_type {vtype!r} is not supported yet; supported: {IDM_VEHICLE!r}"
+        )
+    if cfg["offscreen_rendering"] is None:  # highway-env: render_mode != "human"
+        cfg["offscreen_rendering"] = True
+    if cfg["manual_control"]:
+        raise NotImplementedError("manual_control=True is not supported")
+    return cfg
