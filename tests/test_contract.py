@@ -36,9 +36,10 @@ def test_jit_vmap_reset_and_step_equal_top_level_calls(fast):
     out = jax.jit(jax.vmap(env.step, in_axes=(0, 0, 0, None)))(keys, states, actions, params)
     for i in range(n):
         o, s = env.reset(keys[i], params)
-        assert_trees_equal((obs[i], jax.tree.map(lambda x: x[i], states)), (o, s), f"reset {i}")
+        state_i = jax.tree.map(lambda x, i=i: x[i], states)
+        assert_trees_equal((obs[i], state_i), (o, s), f"reset {i}")
         want = env.step(keys[i], s, int(actions[i]), params)
-        assert_trees_equal(jax.tree.map(lambda x: x[i], out), want, f"step {i}")
+        assert_trees_equal(jax.tree.map(lambda x, i=i: x[i], out), want, f"step {i}")
 
 
 def test_step_inside_scan_and_cond_equals_top_level_loop(fast):
