@@ -200,6 +200,54 @@ def first_pairs(tested: Array, max_pairs: int) -> tuple[Array, Array, Array]:
     return p, jnp.maximum(k, 1), valid
 
 
+def _pair_tests(v: Vehicles, direction: Array, dt: float, i: Array, j: Array, exact: bool):
+    """The exact swept test of pairs (i, j): (intersecting, will_intersect, translation)."""
+    disp_i = v.speed[i, None] * direction[i] * dt
+    disp_j = v.speed[j, None] * direction[j] * dt
+    if exact:
+        ci = rect_corners(v.position[i], v.heading[i], exact)
+        cj = rect_corners(v.position[j], v.heading[j], exact)
+        return polygons_intersecting(ci, cj, disp_i, disp_j, exact)
+    return rectangles_intersecting(
+        v.position[i], direction[i], v.position[j], direction[j], disp_i, disp_j
+    )
+
+
+def _pre_check(distance: Array, speed_lower: Array, dt: float) -> Array:
+    """highway-env's spherical pre-check of a pair: ‖p_j - p_i‖ <= diagonal + speed_i dt,
+    with the lower slot's signed speed."""
+    return ~(distance > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
+
+
+def _merge_pairs(acc: tuple, i: Array, j: Array, inter: Array, will: Array, trans: Array):
+    """Fold tested pairs (i < j) into the running collision outcome.
+
+    `acc` = (crashed (n,), last_upper (n,), impact_upper (n, 2), last_lower (n,),
+    impact_lower (n, 2)): crashes are an OR; vehicle k's impact comes from the last
+    will-intersect pair of highway-env's loop order that involves it, the largest j > k
+    (`last_upper`, impact +trans/2) if any, else the largest i < k (`last_lower`,
+    -trans/2). Each pair is merged once, so the order of the merges does not matter.
+    """
+    crashed, last_upper, impact_upper, last_lower, impact_lower = acc
+    n = crashed.shape[0]
+    crashed = crashed.at[i].max(inter).at[j].max(inter)
+    upper = jnp.full(n, -1).at[i].max(jnp.where(will, j, -1))
+    lower = jnp.full(n, -1).at[j].max(jnp.where(will, i, -1))
+    from_upper = will & (upper[i] == j)
+    from_lower = will & (lower[j] == i)
+    zeros = jnp.zeros_like(impact_upper)
+    new_upper = zeros.at[i].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
+    new_lower = zeros.at[j].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
+    later_upper, later_lower = upper > last_upper, lower > last_lower
+    return (
+        crashed,
+        jnp.maximum(upper, last_upper),
+        jnp.where(later_upper[:, None], new_upper, impact_upper),
+        jnp.maximum(lower, last_lower),
+        jnp.where(later_lower[:, None], new_lower, impact_lower),
+    )
+
+
 @jax.named_scope("collisions.handle_collisions")
 def handle_collisions(
     vehicles: Vehicles,
@@ -213,22 +261,27 @@ def handle_collisions(
     """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
 
     A pair is tested if either vehicle checks collisions and it passes the spherical
-    pre-check ‖p_j - p_i‖ <= diagonal + speed_i dt (the lower slot's signed speed). Only
-    pairs within `window` positions of each other in x order can pass unless vehicles
-    are packed densely; of the pairs that pass, up to `max_pairs` run the exact SAT test.
-    The returned overflow flag is True when either bound may have dropped a pair.
+    pre-check ‖p_j - p_i‖ <= diagonal + speed_i dt (the lower slot's signed speed).
+
+    Fast path: only pairs within `window` positions of each other in x order can pass
+    unless vehicles are packed densely; of the pairs that pass, up to `max_pairs` run the
+    exact SAT test. When either bound may have dropped a pair (a dense pile-up, a dense
+    config), an exhaustive path runs: every pair of the frame is pre-checked and the ones
+    not yet tested run the SAT test, `max_pairs` at a time, in a `while_loop` that runs no
+    iteration otherwise. No pair is ever skipped.
 
     Args:
         vehicles: state after the kinematic step.
         order: (num_vehicles,) slots sorted by x (see `neighbours.resort`).
         dt: integration step [s].
         window: static number of x-order successors paired with each vehicle.
-        max_pairs: static bound on SAT tests per frame.
+        max_pairs: static bound on SAT tests per iteration.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
         direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
 
     Returns:
-        (vehicles with `crashed`, `impact`, `has_impact` updated, overflow () bool).
+        (vehicles with `crashed`, `impact`, `has_impact` updated, exhaustive () bool:
+        whether the exhaustive path ran).
 
     Source: highway_env/vehicle/objects.py::RoadObject.handle_collisions
     """
@@ -263,9 +316,8 @@ def handle_collisions(
         delta = shifted(pos_p, k) - sorted_pos
         dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
         speed_lower = jnp.where(lower_first, sorted_speed, shifted(speed_p, k))
-        near = ~(dist > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
         check = sorted_check | shifted(check_p, k)
-        rows.append((other >= 0) & near & check)
+        rows.append((other >= 0) & _pre_check(dist, speed_lower, dt) & check)
     tested = jnp.stack(rows)  # (window, n)
     # A pair beyond the window can pass the pre-check only if the window spans less than
     # the largest pre-check radius.
@@ -276,25 +328,14 @@ def handle_collisions(
     p, k, valid = first_pairs(tested, max_pairs)
     a, b = order[p], order[jnp.minimum(p + k, n - 1)]
     i, j = jnp.minimum(a, b), jnp.maximum(a, b)
-    disp = v.speed[:, None] * direction * dt
-    if exact:
-        corners = rect_corners(v.position, v.heading, exact)
-        inter, will, trans = polygons_intersecting(corners[i], corners[j], disp[i], disp[j], exact)
-    else:
-        inter, will, trans = rectangles_intersecting(
-            v.position[i], direction[i], v.position[j], direction[j], disp[i], disp[j]
-        )
-    inter, will = inter & valid, will & valid
-    # 3. Crashes are an OR; the impact of vehicle k comes from the last will-intersect
-    # pair in loop order: the largest j > k if any, else the largest i < k.
-    crashed = v.crashed.at[i].max(inter).at[j].max(inter)
-    last_upper = jnp.full(n, -1).at[i].max(jnp.where(will, j, -1))
-    last_lower = jnp.full(n, -1).at[j].max(jnp.where(will, i, -1))
-    from_upper = will & (last_upper[i] == j)
-    from_lower = will & (last_lower[j] == i)
+    inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
+    none = jnp.full(n, -1)
     zeros = jnp.zeros_like(v.impact)
-    impact_upper = zeros.at[i].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
-    impact_lower = zeros.at[j].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
+    acc = _merge_pairs((v.crashed, none, zeros, none, zeros), i, j, inter & valid, will & valid,
+                       trans)  # fmt: skip
+    # 3. The exhaustive path, for the pairs the fast path could not reach.
+    acc = _remaining_pairs(v, direction, dt, max_pairs, exact, overflow, (i, j, valid), acc)
+    crashed, last_upper, impact_upper, last_lower, impact_lower = acc
     has_upper, has_lower = last_upper >= 0, last_lower >= 0
     impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
     vehicles = v.replace(
@@ -303,3 +344,43 @@ def handle_collisions(
         has_impact=v.has_impact | has_upper | has_lower,
     )
     return vehicles, overflow
+
+
+def _remaining_pairs(v, direction, dt, max_pairs, exact, run, tested, acc):
+    """SAT-test every pre-checked pair (i < j) not among `tested` (the fast path's
+    (i, j, valid)), `max_pairs` per iteration of a while loop that starts only if `run`.
+
+    The (n, n) pre-check is computed in the loop's first iteration: it depends on a loop
+    carry, so that XLA cannot hoist it out of the loop and pay for it every frame.
+    """
+    n = v.speed.shape[0]
+    slots = jnp.arange(n)
+
+    def pending_pairs(zero):
+        position = v.position + zero  # loop-variant (XLA does not fold float x + 0)
+        delta = position[None, :, :] - position[:, None, :]
+        dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
+        check = v.check_collisions[:, None] | v.check_collisions[None, :]
+        i, j, valid = tested
+        done = jnp.zeros((n, n), bool).at[i, j].max(valid)
+        # Rows are the lower slot, whose signed speed the pre-check uses (as highway-env).
+        near = _pre_check(dist, v.speed[:, None], dt)
+        return (slots[:, None] < slots[None, :]) & check & near & ~done
+
+    def cond(carry):
+        pending, _, _, started = carry
+        return run & (~started | jnp.any(pending))
+
+    def body(carry):
+        pending, acc, zero, started = carry
+        pending = jnp.where(started, pending, pending_pairs(zero))
+        flat = jnp.nonzero(pending.reshape(-1), size=max_pairs, fill_value=0)[0]
+        i, j = flat // n, flat % n
+        valid = pending.reshape(-1)[flat]
+        inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
+        acc = _merge_pairs(acc, i, j, inter & valid, will & valid, trans)
+        pending = pending.at[i, j].set(False)
+        return pending, acc, zero, jnp.ones((), bool)
+
+    init = (jnp.zeros((n, n), bool), acc, jnp.zeros((), v.position.dtype), jnp.zeros((), bool))
+    return jax.lax.while_loop(cond, body, init)[1]

@@ -68,8 +68,8 @@ class HighwayEnv:
         self.checked = checked
         self.bit_exact = bit_exact
         self.controlled = np.asarray(config.controlled_index, np.int32)
-        # Bounds of the collision broad phase (exceeding them is reported, see
-        # `collisions.handle_collisions`).
+        # Bounds of the collision broad phase's fast path (beyond them an exhaustive
+        # path runs, see `collisions.handle_collisions`).
         self.collision_window = 8
         self.max_collision_pairs = 16
         # Top-level calls compile with the CPU options; XLA accepts compiler options only
@@ -164,22 +164,22 @@ class HighwayEnv:
             v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact)
             direction = heading_direction(v.heading, exact)
             order = resort(v.position[:, 0], order)
-            v, overflow = handle_collisions(
+            v, exhaustive = handle_collisions(
                 v, order, dt, self.collision_window, self.max_collision_pairs, exact, direction
             )
-            return (v, order, direction), overflow
+            return (v, order, direction), exhaustive
 
         direction = heading_direction(vehicles.heading, exact)
         carry = (vehicles, initial_order(vehicles.position[:, 0]), direction)
-        (vehicles, _, _), overflow = jax.lax.scan(frame, carry, None, length=c.n_frames)
-        return vehicles, jnp.any(overflow)
+        (vehicles, _, _), exhaustive = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        return vehicles, jnp.any(exhaustive)
 
     def step_env(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
         """One env step (policy period) without auto-reset. `key` is unused (dynamics are
         deterministic) and kept for API symmetry. A checked env raises from a host
-        callback on a bad action or a collision overflow."""
+        callback on a bad action."""
         return self._step_env(key, state, action, params, self.checked)
 
     def _step_env(self, key, state, action, params, device_checks: bool):
@@ -192,9 +192,7 @@ class HighwayEnv:
         # 1. Time advances before simulating; the action sets targets on frame 0.
         time = state.time + 1 / c.policy_frequency
         vehicles = apply_meta_action(state.vehicles, self.controlled, ids, params, c)
-        vehicles, overflow = self._simulate(vehicles, params)
-        if device_checks:
-            jax.debug.callback(_raise_if_overflow, overflow)
+        vehicles, exhaustive = self._simulate(vehicles, params)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state)
         components = reward_components(vehicles, self.controlled, params, c.lanes_count)
@@ -217,7 +215,8 @@ class HighwayEnv:
             "rewards": components,
             "episode_terminated": episode_terminated,
             "done": episode_terminated | time_up,
-            "collision_overflow": overflow,
+            # Some frame needed the collision test's exhaustive path (no pair is missed).
+            "collision_exhaustive": exhaustive,
         }
         if not self.multi_agent:
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
@@ -237,18 +236,15 @@ class HighwayEnv:
         """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs.
 
         Jitted, and callable inside the caller's `jit`/`vmap`/`scan`/`shard_map`. With
-        `checked=True`, a bad action or a collision broad-phase overflow raises: a
-        `ValueError` at top level, an error raised from a host callback (a
-        `JaxRuntimeError` carrying the same message) inside a trace.
+        `checked=True`, a bad action raises: a `ValueError` at top level, an error raised
+        from a host callback (a `JaxRuntimeError` carrying the same message) inside a
+        trace.
         """
         if not _top_level():
             return self._traced_step(key, state, action, params)
         if self.checked:
             check_action(action, self.env_config, self.num_agents)
-        out = self._step(key, state, action, params)
-        if self.checked:
-            _raise_if_overflow(out[-1]["collision_overflow"])
-        return out
+        return self._step(key, state, action, params)
 
     def step_auto_reset(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
@@ -277,11 +273,3 @@ def _top_level() -> bool:
 def _raise_if_bad_action(config: EnvConfig, num_agents: int, bad, action) -> None:
     if np.any(bad):
         check_action(action, config, num_agents)
-
-
-def _raise_if_overflow(overflow) -> None:
-    if np.any(overflow):
-        raise ValueError(
-            "collision broad phase overflow: vehicles packed so densely that some pairs "
-            "may not have been tested (see collisions.handle_collisions)"
-        )

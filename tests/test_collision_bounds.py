@@ -1,0 +1,47 @@
+"""The collision test never skips a pair: where the fast path's bounds (x-order window,
+SAT tests per frame) could drop one, the exhaustive path tests the rest. Trajectories with
+tiny bounds, the default ones and bounds covering every pair agree on a config dense
+enough to exceed the defaults (the issue's 2 lanes, density 3, 50 vehicles)."""
+
+import jax
+import numpy as np
+import pytest
+
+import jaxhighway
+
+DENSE = {"vehicles_density": 3, "lanes_count": 2, "vehicles_count": 50}
+
+
+def rollout(window: int, max_pairs: int, num_envs: int = 8, steps: int = 12):
+    env, params = jaxhighway.make("highway-v0", DENSE)
+    env.collision_window, env.max_collision_pairs = window, max_pairs
+    keys = jax.random.split(jax.random.key(0), num_envs)
+    actions = jax.random.randint(jax.random.key(1), (steps, num_envs), 0, 5)
+    _, state = jax.vmap(env.reset_env, in_axes=(0, None))(keys, params)
+
+    def body(state, action):
+        _, state, _, _, _, info = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+            keys, state, action, params
+        )
+        return state, (state.vehicles, info["collision_exhaustive"])
+
+    return jax.jit(lambda s: jax.lax.scan(body, s, actions)[1])(state)
+
+
+@pytest.mark.usefixtures("x64")
+def test_bounds_do_not_change_the_trajectories():
+    n = DENSE["vehicles_count"] + 1
+    want, _ = rollout(n - 1, n * (n - 1) // 2)  # every pair in the fast path
+    for window, max_pairs in ((8, 16), (1, 1)):
+        got, exhaustive = rollout(window, max_pairs)
+        assert np.asarray(exhaustive).mean() > 0.1, "the exhaustive path should run here"
+        for field in ("crashed", "lane_index", "target_lane_index", "has_impact"):
+            np.testing.assert_array_equal(
+                np.asarray(getattr(got, field)), np.asarray(getattr(want, field)),
+                err_msg=f"{field} with bounds ({window}, {max_pairs})",
+            )  # fmt: skip
+        for field in ("position", "speed", "heading", "impact"):
+            np.testing.assert_allclose(
+                np.asarray(getattr(got, field)), np.asarray(getattr(want, field)),
+                rtol=0, atol=1e-9, err_msg=f"{field} with bounds ({window}, {max_pairs})",
+            )  # fmt: skip
