@@ -22,8 +22,9 @@ def make(
         env_id: "highway-v0" or "highway-fast-v0".
         config: highway-env config keys (same names, defaults and meanings), plus
             jaxhighway's `multi_agent_termination` ("agent_0", "any", "all").
-        checked: if True, `env.step` raises on out-of-range actions and on collision
-            bad actions inside a trace too (slower; for debugging).
+        checked: if True, `env.step` raises on a bad action (an id that is not an
+            integer in range), also inside the caller's jit through a host callback
+            (slower; for debugging).
         bit_exact: if True, compute as highway-env's NumPy code rounds, so that float64
             trajectories equal highway-env's bit for bit (`jaxhighway.numerics`): NumPy
             transcendentals through host callbacks and FMA-free arithmetic. Needs float64
