@@ -154,9 +154,37 @@ class EnvParams:
 
     @property
     def max_steps_in_episode(self) -> Array:
-        """Env steps until the time limit truncates the episode, ceil(duration x
-        policy_frequency) (int32; gymnax's name, read by gymnax clients)."""
-        return jnp.ceil(self.duration * self.policy_frequency).astype(jnp.int32)
+        """Env steps after which the time limit truncates the episode (int32; gymnax's
+        name, read by gymnax clients).
+
+        Counted as the env counts: time accumulates 1 / policy_frequency per step in the
+        params' dtype until time >= duration (so not always ceil(duration x
+        policy_frequency): at 5 Hz, 25 float32 steps make 4.9999995 s < 5 s).
+        `replace(max_steps_in_episode=k)` sets `duration` to the time after k steps.
+        """
+        period = 1 / self.policy_frequency
+        zero = jnp.zeros_like(self.duration)
+
+        def not_truncated(carry):
+            return jnp.any(carry[0] < self.duration)
+
+        def step(carry):
+            time, steps = carry
+            running = time < self.duration
+            return jnp.where(running, time + period, time), steps + running
+
+        return jax.lax.while_loop(not_truncated, step, (zero, zero.astype(jnp.int32)))[1]
+
+    def time_after(self, steps: Array) -> Array:
+        """Time [s] after `steps` env steps, accumulated as the env accumulates it."""
+        period = 1 / self.policy_frequency
+        steps = jnp.asarray(steps, jnp.int32)
+
+        def step(k, time):
+            return jnp.where(k < steps, time + period, time)
+
+        zero = jnp.zeros(steps.shape, self.duration.dtype)
+        return jax.lax.fori_loop(0, jnp.max(steps), step, zero)
 
 
 # Fields whose last axis is part of the value (its length is fixed by the config).
@@ -166,6 +194,11 @@ VECTOR_FIELDS = ("reward_speed_range", "target_speeds", "delta_range")
 def _checked_replace(self, **updates):
     """`dataclasses.replace` with each new value cast to the dtype of the value it replaces
     (see `EnvParams`)."""
+    if "max_steps_in_episode" in updates:
+        if "duration" in updates:
+            raise ValueError("replace either duration or max_steps_in_episode, not both")
+        updates = dict(updates)
+        updates["duration"] = self.time_after(updates.pop("max_steps_in_episode"))
     cast = {}
     for name, value in updates.items():
         old = getattr(self, name)

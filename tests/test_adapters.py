@@ -1,20 +1,19 @@
 """Adapters: Gymnasium (check_env, vector env), SB3 VecEnv (a few hundred DQN steps),
-PettingZoo (parallel_api_test), JaxMARL- and gymnax-shaped scans, and highway-env config
-compatibility (every key of highway-env's highway config)."""
+PettingZoo (parallel_api_test), and highway-env config compatibility (every key of
+highway-env's highway config). JaxMARL: tests/test_jaxmarl_adapter.py; gymnax:
+tests/test_gymnax_adapter.py."""
 
 import subprocess
 import sys
 import warnings
 
 import gymnasium as gym
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
 import jaxhighway
-from jaxhighway.adapters import GymnaxLegacyHighway, JaxHighwayEnv, JaxMARLHighway
+from jaxhighway.adapters import JaxHighwayEnv
 
 # Small scenes and short episodes: fast compiles, and several resets within a test.
 SMALL = {"vehicles_count": 5, "duration": 4}
@@ -178,70 +177,6 @@ def test_pettingzoo_crashed_agent_is_removed():
     assert env.agents == ["agent_0", "agent_2"]
     obs, *_ = env.step({"agent_0": 3, "agent_2": 4})
     assert set(obs) == {"agent_0", "agent_2"}
-
-
-# =========================================================================== JaxMARL
-def test_jaxmarl_scan_jit_vmap():
-    env = JaxMARLHighway(FAST, MULTI)
-    assert env.agents == ["agent_0", "agent_1", "agent_2"]
-
-    def rollout(key):
-        obs, state = env.reset(key)
-
-        def body(carry, key):
-            obs, state = carry
-            keys = jax.random.split(key, env.num_agents + 1)
-            actions = {
-                a: env.action_space(a).sample(k) for a, k in zip(env.agents, keys[1:], strict=True)
-            }
-            obs, state, rewards, dones, infos = env.step(keys[0], state, actions)
-            return (obs, state), (rewards, dones, infos)
-
-        _, out = jax.lax.scan(body, (obs, state), jax.random.split(key, 10))
-        return out
-
-    fn = jax.jit(jax.vmap(rollout), compiler_options=jaxhighway.compiler_options())
-    rewards, dones, infos = fn(jax.random.split(jax.random.key(0), 2))
-    assert set(dones) == {"agent_0", "agent_1", "agent_2", "__all__"}
-    assert rewards["agent_1"].shape == (2, 10) and dones["__all__"].shape == (2, 10)
-    assert bool(dones["__all__"].any(axis=1).all())  # duration 6: each rollout reset
-    for leaf in jax.tree.leaves(infos):
-        assert leaf.shape[:3] == (2, 10, 3)
-    assert np.isfinite(np.asarray(rewards["agent_2"])).all()
-    d = np.asarray(dones["__all__"])
-    for a in env.agents:  # an episode's end ends every agent
-        assert np.asarray(dones[a])[d].all()
-
-
-# =========================================================================== gymnax 0.x
-def test_gymnax_legacy_scan_matches_env_step():
-    env, env_params = GymnaxLegacyHighway.make(FAST, SMALL)
-    assert env.action_space(env_params).n == 5
-    assert env.observation_space(env_params).shape == (5, 5)
-
-    def rollout(key):  # PureJaxRL-style: 5-tuple unpacking inside lax.scan
-        obs, state = env.reset(key, env_params)
-
-        def body(carry, key):
-            obs, state = carry
-            k_act, k_step = jax.random.split(key)
-            action = env.action_space(env_params).sample(k_act)
-            obs, state, reward, done, info = env.step(k_step, state, action, env_params)
-            return (obs, state), (obs, reward, done, info, action)
-
-        (_, state), out = jax.lax.scan(body, (obs, state), jax.random.split(key, 8))
-        return out
-
-    fn = jax.jit(rollout, compiler_options=jaxhighway.compiler_options())
-    obs, reward, done, info, action = fn(jax.random.key(1))
-    assert obs.shape == (8, 5, 5) and reward.shape == (8,) and done.dtype == jnp.bool_
-    np.testing.assert_array_equal(done, info["terminated"] | info["truncated"])
-    assert bool(done.any())  # duration 4 s within 8 steps
-    assert bool(env.observation_space(env_params).contains(obs[0]))
-    # Auto-reset: a done step returns the next episode's first observation.
-    final = info["final_observation"]
-    assert not np.array_equal(np.asarray(final[done]), np.asarray(obs[done]))
-    np.testing.assert_array_equal(np.asarray(final[~done]), np.asarray(obs[~done]))
 
 
 # =========================================================================== highway-env config

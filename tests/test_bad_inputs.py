@@ -257,3 +257,18 @@ def test_params_replace_refuses_bad_values():
         params.idm.replace(delta_range=[4.5, 3.5])
     batched = params.replace(duration=jnp.asarray([10.0, 20.0]))  # a batch for vmap
     assert batched.duration.shape == (2,)
+
+
+@pytest.mark.parametrize("policy_frequency,duration", [(5, 5), (3, 4), (1, 40), (2, 3.5)])
+def test_max_steps_in_episode_is_where_the_env_truncates(policy_frequency, duration):
+    """Counted as the env accumulates time (not ceil(duration x frequency), which is one
+    short at 5 Hz and 5 s in float32), and settable through `replace`."""
+    config = {"policy_frequency": policy_frequency, "duration": duration, "vehicles_count": 0}
+    env, params = jaxhighway.make("highway-fast-v0", config)
+    for p in (params, params.replace(max_steps_in_episode=7)):
+        _, state = env.reset(jax.random.key(0), p)
+        steps, truncated = 0, False
+        while not truncated:
+            _, state, _, _, truncated, _ = env.step(jax.random.key(0), state, 1, p)
+            steps += 1
+        assert steps == int(p.max_steps_in_episode)

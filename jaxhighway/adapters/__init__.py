@@ -4,8 +4,11 @@
   vector env, registered as "jaxhighway/highway-v0" and "jaxhighway/highway-fast-v0".
 - `JaxHighwayVecEnv` (sb3): a Stable-Baselines3 `VecEnv` (needs stable-baselines3).
 - `JaxHighwayParallelEnv` (pettingzoo_env): a PettingZoo `ParallelEnv` (needs pettingzoo).
-- `JaxMARLHighway` (jaxmarl): JaxMARL-shaped functional multi-agent env (dicts, "__all__").
-- `GymnaxLegacyHighway` (gymnax): gymnax 0.x-shaped env (`step` returns a 5-tuple with `done`).
+- `JaxMARLHighway` (jaxmarl): a JaxMARL `MultiAgentEnv` (a subclass of jaxmarl's when it
+  is installed), flat per-agent observations, for JaxMARL's baselines and wrappers.
+- `GymnaxHighway`, `GymnaxLegacyHighway` (gymnax): gymnax `Environment`s (subclasses of
+  gymnax's when it is installed), `step` returning gymnax 1.x's 6-tuple or 0.x's 5-tuple
+  (`done`), for gymnax clients such as rejax.
 
 Importing this package only imports gymnasium (and registers the ids); each adapter's
 module, and its optional dependency, is imported on first use.
@@ -26,6 +29,7 @@ _LAZY = {
     "JaxHighwayVecEnv": "sb3",
     "JaxHighwayParallelEnv": "pettingzoo_env",
     "JaxMARLHighway": "jaxmarl",
+    "GymnaxHighway": "gymnax",
     "GymnaxLegacyHighway": "gymnax",
 }
 

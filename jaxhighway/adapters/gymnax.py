@@ -1,33 +1,81 @@
-"""gymnax 0.x-shaped env, so PureJaxRL-era scripts run unchanged.
+"""gymnax-shaped envs, so that gymnax clients (rejax, PureJaxRL, gymnax's own wrappers) run
+unchanged.
 
-    env, env_params = GymnaxLegacyHighway.make("highway-fast-v0")
+    env, env_params = GymnaxHighway.make("highway-fast-v0")        # gymnax 1.x
     obs, state = env.reset(key, env_params)
+    obs, state, reward, terminated, truncated, info = env.step(key, state, action, env_params)
+
+    env, env_params = GymnaxLegacyHighway.make("highway-fast-v0")  # gymnax 0.x
     obs, state, reward, done, info = env.step(key, state, action, env_params)
 
-`step` auto-resets (the returned obs is the next episode's first when `done`), with
-`done = terminated | truncated`; `info` adds "terminated", "truncated", "discount"
-(1 - terminated) and "final_observation". `reset`/`step` are jitted with `self` static
-(hashed by identity), as gymnax 0.x's `Environment`; `reset_env`/`step_env` are the
-un-jitted, non-resetting versions. Spaces are minimal duck-typed `Box`/`Discrete` with
-`sample(key)`, `contains(x)`, `shape`, `dtype`, `low`/`high` or `n`.
+Both `step`s auto-reset (the returned obs is the next episode's first when the episode
+ends) and are the wrapped jaxhighway env's `step` (its `step_auto_reset`); `info` adds
+"terminated", "truncated" and "final_observation" (the pre-reset obs), and the legacy one
+`done = terminated | truncated` and "discount" (1 - terminated). `reset_env`/`step_env` are
+the un-jitted, non-resetting versions, with the return shape of each gymnax version's
+`step_env`. `env_params` is jaxhighway's `EnvParams`, whose `max_steps_in_episode` (the time
+limit in steps, derived from `duration`) gymnax clients read;
+`params.replace(max_steps_in_episode=k)` sets the duration that truncates after k steps.
+
+With gymnax installed (the optional `gymnax` extra), both classes subclass
+`gymnax.environments.environment.Environment` and their spaces are gymnax's `Box` and
+`Discrete`, so clients' `isinstance` checks pass; without it, this module still works
+with a plain base class and the duck-typed spaces of `jaxhighway.adapters.spaces`.
 """
 
-from functools import partial
 from typing import Any
 
-import jax
 import jax.numpy as jnp
 from jax import Array
 
 import jaxhighway
-from jaxhighway.adapters.spaces import Box, Discrete
 from jaxhighway.params import EnvParams
 from jaxhighway.types import EnvState
 
 
-class GymnaxLegacyHighway:
-    """gymnax 0.x `Environment` API over a jaxhighway env (single- or multi-agent; with a
-    multi-agent config, reward and done get a leading agent axis)."""
+class PlainEnvironment:
+    """Base class when gymnax is not installed: gymnax's `Environment` API is implemented
+    by the subclasses themselves, so nothing is needed from a base."""
+
+
+# The one place that chooses gymnax's classes or our own.
+try:
+    from gymnax.environments.environment import Environment
+    from gymnax.environments.spaces import Box, Discrete
+
+    HAS_GYMNAX = True
+except ImportError:
+    from jaxhighway.adapters.spaces import Box, Discrete
+
+    Environment = PlainEnvironment
+    HAS_GYMNAX = False
+
+
+def _info(info: dict, terminated: Array, truncated: Array) -> dict:
+    """jaxhighway's info plus the keys gymnax 1.x's `step` adds."""
+    return {**info, "terminated": terminated, "truncated": truncated}
+
+
+def _gymnax1(obs, state, reward, terminated, truncated, info):
+    """jaxhighway's 6-tuple as gymnax 1.x's `step` returns it."""
+    return obs, state, reward, terminated, truncated, _info(info, terminated, truncated)
+
+
+def _gymnax0(obs, state, reward, terminated, truncated, info):
+    """jaxhighway's 6-tuple as gymnax 0.x's 5-tuple; "discount" is 0 only on termination
+    (a truncated episode still bootstraps)."""
+    discount = 1.0 - terminated.astype(jnp.float32)
+    info = {**_info(info, terminated, truncated), "discount": discount}
+    return obs, state, reward, terminated | truncated, info
+
+
+class _GymnaxBase(Environment):
+    """What both gymnax shapes share: construction, params, spaces and reset.
+
+    Hashed by identity (gymnax code jits with the env as a static argument). Single- or
+    multi-agent: with a multi-agent config, reward, terminated, truncated and done get a
+    leading agent axis.
+    """
 
     def __init__(self, env_id: str = "highway-v0", config: dict | None = None):
         self.env, self._default_params = jaxhighway.make(env_id, config)
@@ -53,39 +101,63 @@ class GymnaxLegacyHighway:
         return self.env.num_actions
 
     def observation_space(self, params: EnvParams | None = None) -> Box:
+        """Kinematics features, (obs_vehicles, features) or (agents, obs_vehicles, features);
+        unbounded, as highway-env declares it."""
         return Box(-jnp.inf, jnp.inf, self.env.observation_shape, jnp.float32)
 
     def action_space(self, params: EnvParams | None = None) -> Discrete:
+        """DiscreteMetaAction ids (per agent with a multi-agent config)."""
         return Discrete(self.env.num_actions)
 
-    @partial(jax.jit, static_argnums=(0,))
+    # `reset`/`step` call the env's own, which are jitted with XLA's CPU options at top
+    # level and traced into a caller's jit/vmap/scan (a jit with options cannot be nested,
+    # so gymnax's `jit(static self)` would lose them).
     def reset(self, key: Array, params: EnvParams | None = None) -> tuple[Array, EnvState]:
-        return self.reset_env(key, self.default_params if params is None else params)
+        """Sample a new episode."""
+        return self.env.reset(key, self.default_params if params is None else params)
 
-    @partial(jax.jit, static_argnums=(0,))
-    def step(
-        self, key: Array, state: EnvState, action: Array, params: EnvParams | None = None
-    ) -> tuple[Array, EnvState, Array, Array, dict[str, Any]]:
+    def step(self, key: Array, state: EnvState, action: Array, params: EnvParams | None = None):
+        """One step with auto-reset, in this gymnax version's shape."""
         params = self.default_params if params is None else params
-        obs, state, reward, terminated, truncated, info = self.env.step_auto_reset(
-            key, state, action, params
-        )
-        return obs, state, reward, terminated | truncated, self._info(info, terminated, truncated)
+        return self._shape(*self.env.step(key, state, action, params))
 
     def reset_env(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
         return self.env.reset_env(key, params)
 
-    def step_env(self, key: Array, state: EnvState, action: Array, params: EnvParams):
+    def is_truncated(self, state: EnvState, params: EnvParams) -> Array:
+        """The time limit (gymnax's default compares `state.time`, which is in seconds
+        here, with a step count)."""
+        return state.time >= params.duration
+
+    @staticmethod
+    def _shape(obs, state, reward, terminated, truncated, info):
+        """jaxhighway's 6-tuple in this gymnax version's `step` shape."""
+        raise NotImplementedError
+
+
+class GymnaxHighway(_GymnaxBase):
+    """gymnax 1.x `Environment`: `step` returns (obs, state, reward, terminated, truncated,
+    info), `step_env` returns (obs, state, reward, terminated, info) without auto-reset,
+    with "truncated" in info."""
+
+    def step_env(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, dict[str, Any]]:
         obs, state, reward, terminated, truncated, info = self.env.step_env(
             key, state, action, params
         )
-        return obs, state, reward, terminated | truncated, self._info(info, terminated, truncated)
+        return obs, state, reward, terminated, _info(info, terminated, truncated)
 
-    @staticmethod
-    def _info(info: dict, terminated: Array, truncated: Array) -> dict:
-        return {
-            **info,
-            "terminated": terminated,
-            "truncated": truncated,
-            "discount": 1.0 - terminated.astype(jnp.float32),
-        }
+    _shape = staticmethod(_gymnax1)
+
+
+class GymnaxLegacyHighway(_GymnaxBase):
+    """gymnax 0.x `Environment` (as PureJaxRL and rejax unpack it): `step` and `step_env`
+    return (obs, state, reward, done, info) with `done = terminated | truncated`."""
+
+    def step_env(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, dict[str, Any]]:
+        return _gymnax0(*self.env.step_env(key, state, action, params))
+
+    _shape = staticmethod(_gymnax0)

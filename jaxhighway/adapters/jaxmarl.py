@@ -1,17 +1,39 @@
-"""JaxMARL-shaped functional multi-agent env: dicts keyed by agent, `dones["__all__"]`.
+"""JaxMARL `MultiAgentEnv` over jaxhighway: K controlled vehicles as agents "agent_0" ...
 
     env = JaxMARLHighway("highway-v0", jaxhighway.multi_agent_config(3, 10))
-    obs, state = env.reset(key)                        # obs: {"agent_0": (V, F), ...}
+    obs, state = env.reset(key)                          # obs: {"agent_0": (V*F,), ...}
     obs, state, rewards, dones, infos = env.step(key, state, actions)
 
-`reset` and `step` are pure and jitted (`self` static, hashed by identity), so they can be
-called inside the caller's own `jit`/`vmap`/`scan`, as JaxMARL's `MultiAgentEnv`. `step`
-auto-resets when `dones["__all__"]` (the episode's end, see `multi_agent_termination`);
-`dones[agent]` is the agent's terminated | truncated (sticky after a crash: a crashed
-vehicle stays on the road, stopped, until the episode ends). `infos` holds arrays with a
-leading agent axis (K, ...), including "terminated", "truncated" and "final_observation".
+Written so that JaxMARL's baselines (`baselines/IPPO/ippo_ff_mpe.py`,
+`baselines/MAPPO/mappo_rnn_mpe.py`, the Q-learning ones through `CTRolloutManager`) and
+its wrappers (`jaxmarl.wrappers.baselines`) run with only the env line changed:
+
+- With jaxmarl installed the class subclasses `jaxmarl.environments.multi_agent_env.
+  MultiAgentEnv` and its spaces are jaxmarl's `Box`/`Discrete` (`CTRolloutManager` checks
+  them with isinstance). Without it, a stand-in base with the same `step` and the spaces of
+  `jaxhighway.adapters.spaces` keep the same API. (Importing jaxmarl 0.2.0 takes ~8 s on
+  CPU: its package imports every env; `jaxhighway.adapters` defers it to first use.)
+- `step` is `MultiAgentEnv.step`: it calls `step_env` and auto-resets when
+  `dones["__all__"]` (to `reset_state` if given, else `reset` of a split key), with the
+  same key split as `HighwayEnv.step_auto_reset`, so both give equal results.
+- Observations are flat per agent, `(V * F,)` (JaxMARL's scripts size their networks from
+  `observation_space(agent).shape` and feed flat vectors); `flatten_obs=False` keeps
+  highway-env's `(V, F)`.
+- Actions: DiscreteMetaAction ids per agent, shape `()` or `(1,)` (both seen in JaxMARL's
+  scripts), ints or integral floats; other values act as IDLE, as in `HighwayEnv`.
+- `dones[agent]` is the agent's terminated | truncated (sticky after a crash: a crashed
+  vehicle stays on the road, stopped, until the episode ends); `dones["__all__"]` is the
+  episode's end (see `multi_agent_termination`).
+- Every `infos` leaf has shape `(K,)`, one value per agent, because the scripts reshape
+  every entry to `(NUM_ACTORS,)`. Hence no `"final_observation"` by default (JaxMARL's
+  own envs give none either); `final_observation=True` adds it, `(K, *obs_shape)`.
+- World state for MAPPO: `get_world_state(state)` is what MAPPO's `MPEWorldStateWrapper`
+  builds, every agent's flat observation concatenated, the same row for each agent,
+  `(K, K * V * F)`; `world_state_size()` is its length.
 """
 
+import io
+import sys
 from functools import partial
 
 import jax
@@ -19,19 +41,80 @@ import jax.numpy as jnp
 from jax import Array
 
 import jaxhighway
-from jaxhighway.adapters._common import agent_names, as_multi_agent
-from jaxhighway.adapters.spaces import Box, Discrete
+from jaxhighway.adapters._common import as_multi_agent
 from jaxhighway.params import EnvParams
 from jaxhighway.types import EnvState
 
 
-class JaxMARLHighway:
-    """K controlled vehicles as JaxMARL agents "agent_0" ... (see the module docstring).
+def _import_jaxmarl_quietly() -> tuple[type, type, type]:
+    """jaxmarl's (MultiAgentEnv, Box, Discrete), leaving sys.stdout and sys.stderr as they
+    were: jaxmarl 0.2.0's mabrax module resets both to sys.__stdout__/__stderr__ on import
+    (undoing pytest's capture or a caller's redirection), and its env package prints two
+    lines about submoduled envs, which the swapped sink swallows."""
+    saved = sys.stdout, sys.stderr, sys.__stdout__
+    sys.stdout = sys.__stdout__ = io.StringIO()
+    try:
+        from jaxmarl.environments.multi_agent_env import MultiAgentEnv
+        from jaxmarl.environments.spaces import Box, Discrete
+    finally:
+        sys.stdout, sys.stderr, sys.__stdout__ = saved
+    return MultiAgentEnv, Box, Discrete
+
+
+try:
+    MultiAgentEnv, Box, Discrete = _import_jaxmarl_quietly()
+    HAS_JAXMARL = True
+except ImportError:
+    HAS_JAXMARL = False
+    from jaxhighway.adapters.spaces import Box, Discrete
+
+    class MultiAgentEnv:
+        """Stand-in for jaxmarl's `MultiAgentEnv` (0.2.0) when jaxmarl is not installed:
+        the same attributes and the same auto-resetting `step`."""
+
+        def __init__(self, num_agents: int):
+            self.num_agents = num_agents
+            self.agents = [f"agent_{i}" for i in range(num_agents)]
+            self.observation_spaces = {}
+            self.action_spaces = {}
+
+        @partial(jax.jit, static_argnums=(0,))
+        def step(self, key, state, actions, reset_state=None):
+            """`step_env`, then the reset state and obs where `dones["__all__"]`."""
+            key, key_reset = jax.random.split(key)
+            obs_st, state_st, rewards, dones, infos = self.step_env(key, state, actions)
+            if reset_state is None:
+                obs_re, state_re = self.reset(key_reset)
+            else:
+                obs_re, state_re = self.get_obs(reset_state), reset_state
+            done = dones["__all__"]
+            state = jax.tree.map(lambda r, s: jax.lax.select(done, r, s), state_re, state_st)
+            obs = jax.tree.map(lambda r, s: jax.lax.select(done, r, s), obs_re, obs_st)
+            return obs, state, rewards, dones, infos
+
+        def observation_space(self, agent: str):
+            return self.observation_spaces[agent]
+
+        def action_space(self, agent: str):
+            return self.action_spaces[agent]
+
+        @property
+        def name(self) -> str:
+            return type(self).__name__
+
+
+class JaxMARLHighway(MultiAgentEnv):
+    """K controlled vehicles as JaxMARL agents (see the module docstring).
 
     Args:
         env_id: "highway-v0" or "highway-fast-v0".
         config: highway-env config dict; a single-agent one is wrapped in MultiAgent types.
         params: optional `EnvParams` replacing the config's (e.g. a changed duration).
+        flatten_obs: observations `(V * F,)` per agent (default, as JaxMARL's MPE envs), or
+            highway-env's `(V, F)` if False.
+        final_observation: add `infos["final_observation"]`, `(K, *obs_shape)`, the
+            pre-reset observation (off by default: JaxMARL's scripts reshape every info leaf
+            to one value per agent, and JaxMARL's envs give none).
     """
 
     def __init__(
@@ -39,59 +122,100 @@ class JaxMARLHighway:
         env_id: str = "highway-v0",
         config: dict | None = None,
         params: EnvParams | None = None,
+        flatten_obs: bool = True,
+        final_observation: bool = False,
     ):
-        self.env, default_params = jaxhighway.make(env_id, as_multi_agent(config))
+        env, default_params = jaxhighway.make(env_id, as_multi_agent(config))
+        super().__init__(num_agents=env.num_agents)
+        self.env = env
+        self.env_id = env_id
         self.params = default_params if params is None else params
-        self.config = self.env.config
-        self.num_agents = self.env.num_agents
-        self.agents = agent_names(self.num_agents)
-        c = self.env.env_config
-        obs_shape = (c.obs_vehicles_count, len(c.obs_features))
+        self.config = env.config
+        self.flatten_obs = flatten_obs
+        self.final_observation = final_observation
+        c = env.env_config
+        vf = (c.obs_vehicles_count, len(c.obs_features))
+        self.obs_shape = (vf[0] * vf[1],) if flatten_obs else vf
+        self.num_actions = env.num_actions
+        # highway-env's Kinematics Box is unbounded too (normalised features may exceed 1).
         self.observation_spaces = {
-            a: Box(-jnp.inf, jnp.inf, obs_shape, jnp.float32) for a in self.agents
+            a: Box(-jnp.inf, jnp.inf, self.obs_shape, jnp.float32) for a in self.agents
         }
-        self.action_spaces = {a: Discrete(self.env.num_actions) for a in self.agents}
+        self.action_spaces = {a: Discrete(self.num_actions) for a in self.agents}
 
-    def observation_space(self, agent: str) -> Box:
-        return self.observation_spaces[agent]
+    # ------------------------------------------------------------------ metadata
+    @property
+    def name(self) -> str:
+        """The env id, e.g. "highway-v0" (CTRolloutManager matches names like "smax")."""
+        return self.env_id
 
-    def action_space(self, agent: str) -> Discrete:
-        return self.action_spaces[agent]
+    @property
+    def agent_classes(self) -> dict[str, list[str]]:
+        """One class: every controlled vehicle is the same MDPVehicle (MPE's default)."""
+        return {"agents": list(self.agents)}
 
-    def _dict(self, x: Array) -> dict[str, Array]:
+    # ------------------------------------------------------------------ dict <-> array
+    def _split(self, x: Array) -> dict[str, Array]:
+        """(K, ...) -> {agent: (...)}."""
         return {a: x[i] for i, a in enumerate(self.agents)}
 
+    def _stack_actions(self, actions: dict[str, Array]) -> Array:
+        """{agent: () or (1,)} -> (K,), in the given dtype: the env treats a non-integral
+        or out-of-range value as IDLE (never a truncated id)."""
+        return jnp.stack([jnp.reshape(jnp.asarray(actions[a]), ()) for a in self.agents])
+
+    def _shape_obs(self, obs: Array) -> Array:
+        """(K, V, F) -> (K, *obs_shape)."""
+        return obs.reshape((self.num_agents, *self.obs_shape))
+
+    # ------------------------------------------------------------------ MultiAgentEnv API
     @partial(jax.jit, static_argnums=(0,))
     def reset(self, key: Array) -> tuple[dict[str, Array], EnvState]:
+        """New episode: ({agent: obs_shape}, state)."""
         obs, state = self.env.reset_env(key, self.params)
-        return self._dict(obs), state
+        return self._split(self._shape_obs(obs)), state
 
-    @partial(jax.jit, static_argnums=(0,))
-    def step(
-        self,
-        key: Array,
-        state: EnvState,
-        actions: dict[str, Array],
-        reset_state: EnvState | None = None,
-    ):
-        """One step with auto-reset (to `reset_state` if given, else a fresh episode)."""
-        action = jnp.stack([jnp.asarray(actions[a], jnp.int32) for a in self.agents])
-        key_step, key_reset = jax.random.split(key)
-        obs_st, state_st, reward, terminated, truncated, info = self.env.step_env(
-            key_step, state, action, self.params
+    def step_env(self, key: Array, state: EnvState, actions: dict[str, Array]):
+        """One step without auto-reset (`MultiAgentEnv.step` adds it).
+
+        Returns:
+            obs {agent: obs_shape}, state, rewards {agent: ()}, dones {agent: (),
+            "__all__": ()}, infos {name: (K,) or nested dicts of (K,)}.
+        """
+        obs, state, reward, terminated, truncated, info = self.env.step_env(
+            key, state, self._stack_actions(actions), self.params
         )
-        if reset_state is None:
-            obs_re, state_re = self.env.reset_env(key_reset, self.params)
-        else:
-            obs_re, state_re = self.env.observe(reset_state), reset_state
+        obs = self._shape_obs(obs)
         done = info["done"]
-        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
-        obs = jnp.where(done, obs_re, obs_st)
-        k = self.num_agents
         info = {**info, "terminated": terminated, "truncated": truncated}
-        info["final_observation"] = obs_st
-        # Every info leaf gets the leading agent axis (JaxMARL loops reshape them per actor).
+        k = self.num_agents
+        # Scalars (episode-wide values) get the agent axis: the scripts reshape per actor.
         info = jax.tree.map(lambda x: jnp.broadcast_to(x, (k,)) if x.ndim == 0 else x, info)
-        dones = self._dict(terminated | truncated)
+        if self.final_observation:
+            info["final_observation"] = obs
+        dones = self._split(terminated | truncated)
         dones["__all__"] = done
-        return self._dict(obs), state, self._dict(reward), dones, info
+        return self._split(obs), state, self._split(reward), dones, info
+
+    def get_obs(self, state: EnvState) -> dict[str, Array]:
+        """{agent: obs_shape} of `state` (used by `step` with `reset_state`)."""
+        return self._split(self._shape_obs(self.env.observe(state)))
+
+    def get_avail_actions(self, state: EnvState) -> dict[str, Array]:
+        """{agent: (num_actions,) bool}, all True: DiscreteMetaAction allows every action
+        always (highway-env ignores a lane change off the road and a speed change past the
+        target-speed range)."""
+        del state
+        return {a: jnp.ones((self.num_actions,), bool) for a in self.agents}
+
+    # ------------------------------------------------------------------ MAPPO world state
+    def get_world_state(self, state: EnvState) -> Array:
+        """(K, K * V * F): all agents' flat observations concatenated in agent order, the
+        same row for every agent, as MAPPO's `MPEWorldStateWrapper` builds it."""
+        flat = self.env.observe(state).reshape(-1)
+        return jnp.broadcast_to(flat, (self.num_agents, flat.shape[0]))
+
+    def world_state_size(self) -> int:
+        """Length of a world-state row (a method, as in JaxMARL's MAPPO wrappers)."""
+        c = self.env.env_config
+        return self.num_agents * c.obs_vehicles_count * len(c.obs_features)

@@ -1,5 +1,11 @@
 """Minimal gymnax-style spaces (`sample(key)`, `contains(x)`) for the functional adapters,
-so that neither gymnax nor JaxMARL is a dependency."""
+so that neither gymnax nor JaxMARL is a dependency.
+
+The gymnax and JaxMARL adapters use their library's own `Box` and `Discrete` when it is
+installed (clients check `isinstance` against those) and these otherwise; they take the
+same constructor arguments (`Discrete(n)`, `Box(low, high, shape, dtype)`) and have the
+same attributes.
+"""
 
 import jax
 import jax.numpy as jnp
