@@ -350,13 +350,15 @@ def _remaining_pairs(v, direction, dt, max_pairs, exact, run, tested, acc):
     """SAT-test every pre-checked pair (i < j) not among `tested` (the fast path's
     (i, j, valid)), `max_pairs` per iteration of a while loop that starts only if `run`.
 
-    The (n, n) pre-check is computed in the loop's first iteration: it depends on a loop
-    carry, so that XLA cannot hoist it out of the loop and pay for it every frame.
+    The loop carries only the outcome and a counter: iteration c recomputes the (n, n)
+    pre-check and takes its pending pairs of rank c * max_pairs ... The recomputation
+    depends on a loop carry, so that XLA cannot hoist it out of the loop and pay for it
+    every frame; carrying no (n, n) array keeps the loop's cost nil when it does not run.
     """
     n = v.speed.shape[0]
     slots = jnp.arange(n)
 
-    def pending_pairs(zero):
+    def pending_pairs(zero):  # (n * n,) bool, row-major (i, j)
         position = v.position + zero  # loop-variant (XLA does not fold float x + 0)
         delta = position[None, :, :] - position[:, None, :]
         dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
@@ -365,22 +367,27 @@ def _remaining_pairs(v, direction, dt, max_pairs, exact, run, tested, acc):
         done = jnp.zeros((n, n), bool).at[i, j].max(valid)
         # Rows are the lower slot, whose signed speed the pre-check uses (as highway-env).
         near = _pre_check(dist, v.speed[:, None], dt)
-        return (slots[:, None] < slots[None, :]) & check & near & ~done
+        return ((slots[:, None] < slots[None, :]) & check & near & ~done).reshape(-1)
 
     def cond(carry):
-        pending, _, _, started = carry
-        return run & (~started | jnp.any(pending))
+        _, chunk, total, _ = carry
+        return run & ((chunk == 0) | (chunk * max_pairs < total))
 
     def body(carry):
-        pending, acc, zero, started = carry
-        pending = jnp.where(started, pending, pending_pairs(zero))
-        flat = jnp.nonzero(pending.reshape(-1), size=max_pairs, fill_value=0)[0]
+        acc, chunk, _, zero = carry
+        pending = pending_pairs(zero)
+        rank = jnp.cumsum(pending.astype(jnp.int32)) - 1
+        first = chunk * max_pairs
+        mine = pending & (rank >= first) & (rank < first + max_pairs)
+        flat = jnp.nonzero(mine, size=max_pairs, fill_value=0)[0]
         i, j = flat // n, flat % n
-        valid = pending.reshape(-1)[flat]
+        valid = mine[flat]
         inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
         acc = _merge_pairs(acc, i, j, inter & valid, will & valid, trans)
-        pending = pending.at[i, j].set(False)
-        return pending, acc, zero, jnp.ones((), bool)
+        # zero * 0.5 stays 0 but is loop-variant: an unchanged carry would be seen as
+        # invariant, and the pre-check hoisted out of the loop.
+        return acc, chunk + 1, rank[-1] + 1, zero * 0.5
 
-    init = (jnp.zeros((n, n), bool), acc, jnp.zeros((), v.position.dtype), jnp.zeros((), bool))
-    return jax.lax.while_loop(cond, body, init)[1]
+    zero_i = jnp.zeros((), jnp.int32)
+    init = (acc, zero_i, zero_i, jnp.zeros((), v.position.dtype))
+    return jax.lax.while_loop(cond, body, init)[0]
