@@ -171,21 +171,54 @@ def save_checkpoint(run_dir: str | Path, config: Config, network_params: Any) ->
     return path
 
 
+class CheckpointError(ValueError):
+    """A run directory that cannot be loaded; the message says which file and why."""
+
+
 def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
     """Inverse of `save_checkpoint`: (config, network params with a leading seed axis).
-    A config.json without "algo" is an IPPO run (written before DQN existed)."""
+    A config.json without "algo" is an IPPO run (written before DQN existed).
+
+    Raises:
+        CheckpointError: a missing directory or file, a config.json that is not a valid
+            config of a known algorithm, or a checkpoint that does not match it (truncated,
+            or from another network shape).
+    """
     run_dir = Path(run_dir)
-    fields = json.loads((run_dir / "config.json").read_text())
+    if not run_dir.is_dir():
+        raise CheckpointError(f"run directory {str(run_dir)!r} does not exist")
+    config_file, checkpoint_file = run_dir / "config.json", run_dir / "checkpoint.msgpack"
+    for f in (config_file, checkpoint_file):
+        if not f.is_file():
+            raise CheckpointError(
+                f"{f} is missing: a run directory written by examples/train_ippo.py or "
+                "examples/train_dqn.py holds config.json and checkpoint.msgpack"
+            )
+    try:
+        fields = json.loads(config_file.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise CheckpointError(f"{config_file} is not valid JSON: {e}") from None
+    if not isinstance(fields, dict):
+        raise CheckpointError(f"{config_file} must hold a JSON object, got {type(fields).__name__}")
     name = fields.pop("algo", ippo.NAME)
     if name not in ALGOS:
-        raise ValueError(f"{run_dir}/config.json: unknown algo {name!r}; allowed: {list(ALGOS)}")
+        raise CheckpointError(f"{config_file}: unknown algo {name!r}; allowed: {list(ALGOS)}")
     algo = ALGOS[name]
-    fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
-    config = algo.Config(**fields)
-    env, _ = algo.make_env(config)
+    try:
+        fields["hidden_sizes"] = tuple(fields["hidden_sizes"])
+        config = algo.Config(**fields)
+        env, _ = algo.make_env(config)
+    except (KeyError, TypeError, ValueError, NotImplementedError) as e:
+        raise CheckpointError(f"{config_file} is not a valid {name} config: {e}") from None
     network = algo.make_network(config, env.num_actions)
     obs = jnp.zeros((1, *env.observation_shape[1:]))
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     template = jax.vmap(lambda k: network.init(k, obs))(keys)
-    params = serialization.from_bytes(template, (run_dir / "checkpoint.msgpack").read_bytes())
+    try:
+        params = serialization.from_bytes(template, checkpoint_file.read_bytes())
+    except Exception as e:  # msgpack and flax raise several types for a bad file
+        raise CheckpointError(
+            f"{checkpoint_file} does not hold this run's network ({type(e).__name__}: {e}); "
+            "it may be truncated or from another run"
+        ) from None
     return config, params

@@ -88,7 +88,11 @@ def evaluate_in_highway_env(config: evaluation.Config, params, episodes: int, se
             while not done:
                 key, _key = jax.random.split(key)
                 obs, action = act(state, policy_id, _key)
-                obs_diff = max(obs_diff, float(np.abs(np.stack(hw_obs) - np.asarray(obs)).max()))
+                # Agents still driving only: a crashed agent's observation can differ by a
+                # whole row where a follower queued at exactly 2 vehicle lengths behind is
+                # in or out of view on a float32 rounding (parity/DIVERGENCES.md).
+                diff = np.abs(np.stack(hw_obs) - np.asarray(obs))[alive]
+                obs_diff = max(obs_diff, float(diff.max()))
                 hw_obs, _, terminated, truncated, _ = hw.step(tuple(int(a) for a in action))
                 state = parity.state_from_highway_env(hw)
                 vehicles = hw.unwrapped.controlled_vehicles
@@ -119,7 +123,10 @@ def evaluate_in_highway_env(config: evaluation.Config, params, episodes: int, se
 
 def main():
     args = tyro.cli(Args)
-    config, params = evaluation.load_checkpoint(args.run_dir)
+    try:
+        config, params = evaluation.load_checkpoint(args.run_dir)
+    except evaluation.CheckpointError as e:
+        sys.exit(f"evaluate.py: {e}")
     t0 = time.perf_counter()
     if args.highway_env:
         episodes = args.episodes or 16
@@ -136,7 +143,7 @@ def main():
     print(f"{where}, {episodes} episodes per policy, per-agent metrics ({elapsed:.0f} s):")
     print(evaluation.format_table(results))
     if args.highway_env:
-        diff = max(r["obs_max_abs_diff"] for r in results.values())
+        diff = max(r["obs_max_abs_diff"] for r in results.values())  # agents not crashed
         print(f"max |highway-env obs - jaxhighway obs of the same state|: {diff:.2e}")
 
 

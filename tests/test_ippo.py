@@ -4,6 +4,7 @@ checkpoints, the training script, and (slow) learning."""
 import dataclasses
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -157,6 +158,43 @@ def test_checkpoint_round_trips_to_same_actions(tiny_train, tmp_path):
         pi, _ = network.apply(jax.tree.map(lambda x, s=s: x[s], params), obs)
         pi_loaded, _ = network.apply(jax.tree.map(lambda x, s=s: x[s], loaded), obs)
         np.testing.assert_array_equal(jnp.argmax(pi.logits, -1), jnp.argmax(pi_loaded.logits, -1))
+
+
+def test_broken_run_directories_give_clear_errors(tiny_train, tmp_path):
+    """A missing directory or file, broken JSON, an invalid config and a truncated
+    checkpoint each raise `CheckpointError` naming the file; evaluate.py prints it
+    without a traceback."""
+    _, _, out = tiny_train
+    good = tmp_path / "good"
+    evaluation.save_checkpoint(good, dataclasses.replace(TINY, num_seeds=2),
+                               out["runner_state"].train_state.params)  # fmt: skip
+
+    def broken(name, edit):
+        run = tmp_path / name
+        shutil.copytree(good, run)
+        edit(run)
+        return run
+
+    cases = {
+        "does not exist": tmp_path / "nowhere",
+        "config.json is missing": broken("no_config", lambda r: (r / "config.json").unlink()),
+        "checkpoint.msgpack is missing": broken(
+            "no_ckpt", lambda r: (r / "checkpoint.msgpack").unlink()),
+        "not valid JSON": broken("bad_json", lambda r: (r / "config.json").write_text("{oops")),
+        "not a valid ippo config": broken(
+            "bad_field", lambda r: (r / "config.json").write_text('{"algo": "ippo", "x": 1}')),
+        "may be truncated": broken(
+            "truncated", lambda r: (r / "checkpoint.msgpack").write_bytes(
+                (r / "checkpoint.msgpack").read_bytes()[:100])),
+    }  # fmt: skip
+    for fragment, run in cases.items():
+        with pytest.raises(evaluation.CheckpointError, match=fragment):
+            evaluation.load_checkpoint(run)
+    cmd = [sys.executable, str(REPO / "examples" / "evaluate.py"), "--run-dir",
+           str(cases["may be truncated"])]  # fmt: skip
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert res.returncode != 0 and "may be truncated" in res.stderr
+    assert "Traceback" not in res.stderr, res.stderr
 
 
 def test_train_script_smoke(tmp_path):
