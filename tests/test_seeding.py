@@ -117,6 +117,27 @@ def test_changed_params_are_used(x64):
         H.assert_equal(f"seed={seed}: obs", np.asarray(obs), hw_obs)
 
 
+def test_lane_change_delay_sets_the_reset_timer(x64, monkeypatch):
+    """IDMVehicle's initial timer is (x + y) pi mod LANE_CHANGE_DELAY: with the class
+    constant changed in highway-env and `params.mobil.lane_change_delay` in jaxhighway,
+    both reset paths agree with highway-env (the timer once used a fixed modulus of 1)."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    monkeypatch.setattr(IDMVehicle, "LANE_CHANGE_DELAY", 0.5)
+    env, params = jaxhighway.make("highway-v0")
+    params = params.replace(mobil=params.mobil.replace(lane_change_delay=0.5))
+    hw = _hw("highway-v0", {})
+    for seed in range(3):
+        hw.reset(seed=seed)
+        want = np.array([v.timer for v in hw.unwrapped.road.vehicles[1:]])
+        assert want.max() < 0.5
+        _, state = jaxhighway.reset_from_highway_seed(env, params, seed)
+        H.assert_equal(f"seed={seed}: timer", np.asarray(state.vehicles.timer)[1:], want)
+    _, state = env.reset(jax.random.key(0), params)
+    timers = np.asarray(state.vehicles.timer)[1:]
+    assert (timers < 0.5).all() and timers.max() > 0.25
+
+
 FLOAT32_CONFIG = "lanes5-spacing1.2-2ego"
 
 
