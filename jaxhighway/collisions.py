@@ -4,6 +4,7 @@ highway_env/vehicle/objects.py::RoadObject.handle_collisions/_is_colliding
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from jaxhighway.constants import DIAGONAL, LENGTH, WIDTH
@@ -219,32 +220,49 @@ def _pre_check(distance: Array, speed_lower: Array, dt: float) -> Array:
     return ~(distance > (DIAGONAL + DIAGONAL) / 2 + speed_lower * dt)
 
 
-def _merge_pairs(acc: tuple, i: Array, j: Array, inter: Array, will: Array, trans: Array):
-    """Fold tested pairs (i < j) into the running collision outcome.
+def _pair_outcome(n: int, i: Array, j: Array, inter: Array, will: Array, trans: Array):
+    """The collision outcome of tested pairs (i < j), each pair once.
 
-    `acc` = (crashed (n,), last_upper (n,), impact_upper (n, 2), last_lower (n,),
+    Returns (crashed (n,), last_upper (n,), impact_upper (n, 2), last_lower (n,),
     impact_lower (n, 2)): crashes are an OR; vehicle k's impact comes from the last
     will-intersect pair of highway-env's loop order that involves it, the largest j > k
     (`last_upper`, impact +trans/2) if any, else the largest i < k (`last_lower`,
-    -trans/2). Each pair is merged once, so the order of the merges does not matter.
+    -trans/2); -1 where there is none.
     """
-    crashed, last_upper, impact_upper, last_lower, impact_lower = acc
-    n = crashed.shape[0]
-    crashed = crashed.at[i].max(inter).at[j].max(inter)
+    crashed = jnp.zeros(n, bool).at[i].max(inter).at[j].max(inter)
     upper = jnp.full(n, -1).at[i].max(jnp.where(will, j, -1))
     lower = jnp.full(n, -1).at[j].max(jnp.where(will, i, -1))
     from_upper = will & (upper[i] == j)
     from_lower = will & (lower[j] == i)
-    zeros = jnp.zeros_like(impact_upper)
-    new_upper = zeros.at[i].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
-    new_lower = zeros.at[j].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
-    later_upper, later_lower = upper > last_upper, lower > last_lower
+    zeros = jnp.zeros((n, 2), trans.dtype)
+    impact_upper = zeros.at[i].add(jnp.where(from_upper[:, None], trans / 2, 0.0))
+    impact_lower = zeros.at[j].add(jnp.where(from_lower[:, None], -trans / 2, 0.0))
+    return crashed, upper, impact_upper, lower, impact_lower
+
+
+def _combine(a: tuple, b: tuple) -> tuple:
+    """The outcome of two disjoint sets of pairs (`_pair_outcome`'s layout): the later
+    pair in loop order (larger index) wins each impact."""
+    later_upper, later_lower = b[1] > a[1], b[3] > a[3]
     return (
-        crashed,
-        jnp.maximum(upper, last_upper),
-        jnp.where(later_upper[:, None], new_upper, impact_upper),
-        jnp.maximum(lower, last_lower),
-        jnp.where(later_lower[:, None], new_lower, impact_lower),
+        a[0] | b[0],
+        jnp.maximum(a[1], b[1]),
+        jnp.where(later_upper[:, None], b[2], a[2]),
+        jnp.maximum(a[3], b[3]),
+        jnp.where(later_lower[:, None], b[4], a[4]),
+    )
+
+
+def _apply_outcome(v: Vehicles, outcome: tuple) -> Vehicles:
+    """Vehicles with a frame's collision outcome (`_pair_outcome`'s layout) applied:
+    crashes added, and each impacted vehicle's pending impact replaced."""
+    crashed, last_upper, impact_upper, last_lower, impact_lower = outcome
+    has_upper, has_lower = last_upper >= 0, last_lower >= 0
+    impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
+    return v.replace(
+        crashed=v.crashed | crashed,
+        impact=jnp.where((has_upper | has_lower)[:, None], impact, v.impact),
+        has_impact=v.has_impact | has_upper | has_lower,
     )
 
 
@@ -257,6 +275,7 @@ def handle_collisions(
     max_pairs: int,
     exact: bool = False,
     direction: Array | None = None,
+    exhaustive: bool = True,
 ) -> tuple[Vehicles, Array]:
     """Collision checks of all pairs i < j after a frame, with highway-env's loop order.
 
@@ -266,9 +285,12 @@ def handle_collisions(
     Fast path: only pairs within `window` positions of each other in x order can pass
     unless vehicles are packed densely; of the pairs that pass, up to `max_pairs` run the
     exact SAT test. When either bound may have dropped a pair (a dense pile-up, a dense
-    config), an exhaustive path runs: every pair of the frame is pre-checked and the ones
-    not yet tested run the SAT test, `max_pairs` at a time, in a `while_loop` that runs no
-    iteration otherwise. No pair is ever skipped.
+    config), an exhaustive path runs instead: every pair of the frame is pre-checked and
+    the ones that pass run the SAT test, `max_pairs` at a time, in a `while_loop` that
+    runs no iteration otherwise. No pair is ever skipped. With `exhaustive=False` the
+    fast path's outcome is returned as it is, with the flag saying whether it may be
+    incomplete (the env then redoes the step with the exhaustive path, see
+    `HighwayEnv._simulate`: one rare loop per env step costs less than one per frame).
 
     Args:
         vehicles: state after the kinematic step.
@@ -278,10 +300,11 @@ def handle_collisions(
         max_pairs: static bound on SAT tests per iteration.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
         direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
+        exhaustive: run the exhaustive path where the fast path's bounds are exceeded.
 
     Returns:
-        (vehicles with `crashed`, `impact`, `has_impact` updated, exhaustive () bool:
-        whether the exhaustive path ran).
+        (vehicles with `crashed`, `impact`, `has_impact` updated, () bool: whether the
+        fast path's bounds were exceeded, so that the exhaustive path ran or was needed).
 
     Source: highway_env/vehicle/objects.py::RoadObject.handle_collisions
     """
@@ -329,45 +352,39 @@ def handle_collisions(
     a, b = order[p], order[jnp.minimum(p + k, n - 1)]
     i, j = jnp.minimum(a, b), jnp.maximum(a, b)
     inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
-    none = jnp.full(n, -1)
-    zeros = jnp.zeros_like(v.impact)
-    acc = _merge_pairs((v.crashed, none, zeros, none, zeros), i, j, inter & valid, will & valid,
-                       trans)  # fmt: skip
-    # 3. The exhaustive path, for the pairs the fast path could not reach.
-    acc = _remaining_pairs(v, direction, dt, max_pairs, exact, overflow, (i, j, valid), acc)
-    crashed, last_upper, impact_upper, last_lower, impact_lower = acc
-    has_upper, has_lower = last_upper >= 0, last_lower >= 0
-    impact = jnp.where(has_upper[:, None], impact_upper, impact_lower)
-    vehicles = v.replace(
-        crashed=crashed,
-        impact=jnp.where((has_upper | has_lower)[:, None], impact, v.impact),
-        has_impact=v.has_impact | has_upper | has_lower,
-    )
-    return vehicles, overflow
+    fast = _pair_outcome(n, i, j, inter & valid, will & valid, trans)
+    if not exhaustive:
+        return _apply_outcome(v, fast), overflow
+    # 3. Where the fast path may have dropped a pair, the exhaustive path's outcome of
+    # every pair replaces it.
+    every = _all_pairs(v, direction, dt, max_pairs, exact, overflow)
+    outcome = jax.tree.map(lambda e, f: jnp.where(overflow, e, f), every, fast)
+    return _apply_outcome(v, outcome), overflow
 
 
-def _remaining_pairs(v, direction, dt, max_pairs, exact, run, tested, acc):
-    """SAT-test every pre-checked pair (i < j) not among `tested` (the fast path's
-    (i, j, valid)), `max_pairs` per iteration of a while loop that starts only if `run`.
+def _all_pairs(v, direction, dt, max_pairs, exact, run):
+    """The outcome (`_pair_outcome`'s layout) of every pair (i < j) of the frame, each
+    pre-checked and, if it passes, SAT-tested, `max_pairs` per iteration of a while loop
+    that starts only if `run` (else the empty outcome).
 
-    The loop carries only the outcome and a counter: iteration c recomputes the (n, n)
-    pre-check and takes its pending pairs of rank c * max_pairs ... The recomputation
-    depends on a loop carry, so that XLA cannot hoist it out of the loop and pay for it
-    every frame; carrying no (n, n) array keeps the loop's cost nil when it does not run.
+    Iteration c recomputes the (n, n) pre-check from loop-variant inputs and takes its
+    pairs of rank c * max_pairs ...: nothing (n, n) is carried or can be hoisted out of
+    the loop by XLA (that would be paid every frame), so the loop costs almost nothing
+    when it does not run.
     """
     n = v.speed.shape[0]
-    slots = jnp.arange(n)
+    upper_triangle = jnp.arange(n)[:, None] < jnp.arange(n)[None, :]
 
     def pending_pairs(zero):  # (n * n,) bool, row-major (i, j)
-        position = v.position + zero  # loop-variant (XLA does not fold float x + 0)
+        # `+ zero` makes every input loop-variant (XLA does not fold float x + 0).
+        position = v.position + zero
+        check = v.check_collisions.astype(zero.dtype) + zero
         delta = position[None, :, :] - position[:, None, :]
         dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
-        check = v.check_collisions[:, None] | v.check_collisions[None, :]
-        i, j, valid = tested
-        done = jnp.zeros((n, n), bool).at[i, j].max(valid)
         # Rows are the lower slot, whose signed speed the pre-check uses (as highway-env).
-        near = _pre_check(dist, v.speed[:, None], dt)
-        return ((slots[:, None] < slots[None, :]) & check & near & ~done).reshape(-1)
+        near = _pre_check(dist, v.speed[:, None] + zero, dt)
+        checked = (check[:, None] + check[None, :]) > 0
+        return (upper_triangle & checked & near).reshape(-1)
 
     def cond(carry):
         _, chunk, total, _ = carry
@@ -383,11 +400,57 @@ def _remaining_pairs(v, direction, dt, max_pairs, exact, run, tested, acc):
         i, j = flat // n, flat % n
         valid = mine[flat]
         inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
-        acc = _merge_pairs(acc, i, j, inter & valid, will & valid, trans)
+        acc = _combine(acc, _pair_outcome(n, i, j, inter & valid, will & valid, trans))
         # zero * 0.5 stays 0 but is loop-variant: an unchanged carry would be seen as
         # invariant, and the pre-check hoisted out of the loop.
         return acc, chunk + 1, rank[-1] + 1, zero * 0.5
 
     zero_i = jnp.zeros((), jnp.int32)
+    none, zeros = jnp.full(n, -1), jnp.zeros_like(v.impact)
+    acc = (jnp.zeros(n, bool), none, zeros, none, zeros)
     init = (acc, zero_i, zero_i, jnp.zeros((), v.position.dtype))
     return jax.lax.while_loop(cond, body, init)[0]
+
+
+def listed_pairs(num_vehicles: int, checking: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """Every pair (i < j) that involves one of the `checking` slots, in loop order:
+    (i, j) int32 arrays of length K (N - 1) - K (K - 1) / 2 for K checking slots."""
+    pairs = sorted(
+        {(min(c, o), max(c, o)) for c in checking for o in range(num_vehicles) if o != c}
+    )
+    i, j = zip(*pairs, strict=True) if pairs else ((), ())
+    return np.asarray(i, np.int32), np.asarray(j, np.int32)
+
+
+@jax.named_scope("collisions.handle_listed_collisions")
+def handle_listed_collisions(
+    vehicles: Vehicles,
+    pairs: tuple[np.ndarray, np.ndarray],
+    dt: float,
+    exact: bool = False,
+    direction: Array | None = None,
+) -> Vehicles:
+    """`handle_collisions` for a road where only a few slots check collisions (highway-
+    fast-v0: the controlled vehicles): every pair that involves one of them is listed
+    statically (`listed_pairs`), pre-checked and SAT-tested, so no bound can drop one.
+
+    Args:
+        vehicles: state after the kinematic step.
+        pairs: static (i, j) slot arrays, i < j, from `listed_pairs`.
+        dt: integration step [s].
+        exact: NumPy's rounding (see `jaxhighway.numerics`).
+        direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
+
+    Source: highway_env/vehicle/objects.py::RoadObject.handle_collisions
+    """
+    v = vehicles
+    n = v.speed.shape[0]
+    if len(pairs[0]) == 0:
+        return v
+    direction = v.direction if direction is None else direction
+    i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
+    delta = v.position[j] - v.position[i]
+    dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
+    tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
+    inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
+    return _apply_outcome(v, _pair_outcome(n, i, j, inter & tested, will & tested, trans))

@@ -12,7 +12,7 @@ from jax import Array
 from jax._src import core as jax_core
 
 from jaxhighway.actions import action_ids, apply_meta_action, check_action
-from jaxhighway.collisions import handle_collisions
+from jaxhighway.collisions import handle_collisions, handle_listed_collisions, listed_pairs
 from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.mobil import idm_act
@@ -23,6 +23,10 @@ from jaxhighway.rewards import combine_rewards, reward_components
 from jaxhighway.scenario import spawn_vehicles
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import compiler_options, float_dtype
+
+# Bound on the static list of pairs with a controlled vehicle (highway-fast-v0 lists 20);
+# longer lists use the sorted broad phase.
+MAX_LISTED_PAIRS = 64
 
 
 class HighwayEnv:
@@ -72,6 +76,11 @@ class HighwayEnv:
         # path runs, see `collisions.handle_collisions`).
         self.collision_window = 8
         self.max_collision_pairs = 16
+        # Where only the controlled vehicles check collisions (highway-fast-v0), the few
+        # pairs that involve them are listed statically instead (no bound, no sort).
+        pairs = listed_pairs(config.num_vehicles, config.controlled_index)
+        few = len(pairs[0]) <= MAX_LISTED_PAIRS
+        self.listed_collision_pairs = pairs if not config.traffic_check_collisions and few else None
         # Top-level calls compile with the CPU options; XLA accepts compiler options only
         # on a top-level jit, so calls from inside a trace use plain jits.
         options = compiler_options()
@@ -91,6 +100,7 @@ class HighwayEnv:
             self.bit_exact,
             self.collision_window,
             self.max_collision_pairs,
+            self.listed_collision_pairs is not None,
         )
 
     def __hash__(self) -> int:
@@ -144,6 +154,28 @@ class HighwayEnv:
         return obs if self.multi_agent else obs[0]
 
     def _simulate(self, vehicles: Vehicles, params: EnvParams) -> tuple[Vehicles, Array]:
+        """One env step's frames. Returns (vehicles, whether the collision test's
+        exhaustive path was needed).
+
+        The frames run with the collision test's fast path; if its bounds were exceeded
+        in some frame (a dense pile-up), the step is redone from the same start with the
+        exhaustive path in every frame, in a while loop that runs at most once. Its input
+        is made loop-variant so that XLA cannot hoist the redo out of the loop.
+        """
+        fast, needed = self._frames(vehicles, params, exhaustive=False)
+        if self.listed_collision_pairs is not None:  # no bound to exceed
+            return fast, needed
+
+        def redo(carry):
+            _, _, zero = carry
+            start = vehicles.replace(position=vehicles.position + zero)
+            return self._frames(start, params, exhaustive=True)[0], jnp.zeros((), bool), zero * 0.5
+
+        zero = jnp.zeros((), vehicles.position.dtype)
+        vehicles, _, _ = jax.lax.while_loop(lambda c: c[1], redo, (fast, needed, zero))
+        return vehicles, needed
+
+    def _frames(self, vehicles: Vehicles, params: EnvParams, exhaustive: bool):
         c = self.env_config
         dt = c.dt
         exact = self.bit_exact
@@ -164,15 +196,19 @@ class HighwayEnv:
             v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact)
             direction = heading_direction(v.heading, exact)
             order = resort(v.position[:, 0], order)
-            v, exhaustive = handle_collisions(
-                v, order, dt, self.collision_window, self.max_collision_pairs, exact, direction
-            )
-            return (v, order, direction), exhaustive
+            if self.listed_collision_pairs is not None:
+                v = handle_listed_collisions(v, self.listed_collision_pairs, dt, exact, direction)
+                return (v, order, direction), jnp.zeros((), bool)
+            v, exceeded = handle_collisions(
+                v, order, dt, self.collision_window, self.max_collision_pairs, exact,
+                direction, exhaustive,
+            )  # fmt: skip
+            return (v, order, direction), exceeded
 
         direction = heading_direction(vehicles.heading, exact)
         carry = (vehicles, initial_order(vehicles.position[:, 0]), direction)
-        (vehicles, _, _), exhaustive = jax.lax.scan(frame, carry, None, length=c.n_frames)
-        return vehicles, jnp.any(exhaustive)
+        (vehicles, _, _), exceeded = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        return vehicles, jnp.any(exceeded)
 
     def step_env(
         self, key: Array, state: EnvState, action: Array, params: EnvParams

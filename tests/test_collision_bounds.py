@@ -45,3 +45,39 @@ def test_bounds_do_not_change_the_trajectories():
                 np.asarray(getattr(got, field)), np.asarray(getattr(want, field)),
                 rtol=0, atol=1e-9, err_msg=f"{field} with bounds ({window}, {max_pairs})",
             )  # fmt: skip
+
+
+@pytest.mark.usefixtures("x64")
+@pytest.mark.parametrize("config", [{}, {"vehicles_density": 3, "lanes_count": 2}])
+def test_listed_pairs_equal_the_sorted_broad_phase(config):
+    """highway-fast-v0 (traffic does not check collisions) lists the pairs with the ego
+    statically; trajectories equal those of the sorted broad phase with every pair."""
+
+    def run(listed: bool):
+        env, params = jaxhighway.make("highway-fast-v0", config)
+        assert env.listed_collision_pairs is not None
+        if not listed:
+            n = env.env_config.num_vehicles
+            env.listed_collision_pairs = None
+            env.collision_window, env.max_collision_pairs = n - 1, n * (n - 1) // 2
+        keys = jax.random.split(jax.random.key(3), 16)
+        actions = jax.random.randint(jax.random.key(4), (20, 16), 0, 5)
+        _, state = jax.vmap(env.reset_env, in_axes=(0, None))(keys, params)
+
+        def body(state, action):
+            _, state, *_ = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
+                keys, state, action, params
+            )
+            return state, state.vehicles
+
+        return jax.jit(lambda s: jax.lax.scan(body, s, actions)[1])(state)
+
+    got, want = run(True), run(False)
+    assert np.asarray(want.crashed).any()
+    for field in ("crashed", "lane_index", "has_impact"):
+        np.testing.assert_array_equal(np.asarray(getattr(got, field)),
+                                      np.asarray(getattr(want, field)), err_msg=field)  # fmt: skip
+    for field in ("position", "speed", "heading", "impact"):
+        np.testing.assert_allclose(np.asarray(getattr(got, field)),
+                                   np.asarray(getattr(want, field)), rtol=0, atol=1e-9,
+                                   err_msg=field)  # fmt: skip
