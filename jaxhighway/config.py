@@ -251,21 +251,6 @@ def _resolve_kinematics(inner: dict) -> dict:
     return cfg
 
 
-def _resolve_observation(obs_cfg: Any) -> dict:
-    obs_cfg = _type_dict(obs_cfg, "config['observation']", HIGHWAY_ENV_OBSERVATIONS)
-    if obs_cfg["type"] == "MultiAgentObservation":
-        _check_keys(obs_cfg, {"type": 0, "observation_config": 0}, "observation")
-        inner = obs_cfg.get("observation_config", {"type": "Kinematics"})
-        inner = _type_dict(inner, "observation['observation_config']", HIGHWAY_ENV_OBSERVATIONS)
-        if inner["type"] == "MultiAgentObservation":
-            raise ValueError("observation_config cannot itself be a MultiAgentObservation")
-        return {"type": "MultiAgentObservation", "observation_config": _resolve_observation(inner)}
-    if obs_cfg["type"] != "Kinematics":
-        _unsupported("observation", obs_cfg["type"], HIGHWAY_ENV_OBSERVATIONS,
-                     "'Kinematics' (optionally inside 'MultiAgentObservation')")  # fmt: skip
-    return _resolve_kinematics(obs_cfg)
-
-
 # --------------------------------------------------------------------------- action
 def _resolve_discrete_meta(inner: dict) -> dict:
     where = "action"
@@ -294,19 +279,37 @@ def _resolve_discrete_meta(inner: dict) -> dict:
     return cfg
 
 
-def _resolve_action(act_cfg: Any) -> dict:
-    act_cfg = _type_dict(act_cfg, "config['action']", HIGHWAY_ENV_ACTIONS)
-    if act_cfg["type"] == "MultiAgentAction":
-        _check_keys(act_cfg, {"type": 0, "action_config": 0}, "action")
-        inner = act_cfg.get("action_config", {"type": "DiscreteMetaAction"})
-        inner = _type_dict(inner, "action['action_config']", HIGHWAY_ENV_ACTIONS)
-        if inner["type"] == "MultiAgentAction":
-            raise ValueError("action_config cannot itself be a MultiAgentAction")
-        return {"type": "MultiAgentAction", "action_config": _resolve_action(inner)}
-    if act_cfg["type"] != "DiscreteMetaAction":
-        _unsupported("action", act_cfg["type"], HIGHWAY_ENV_ACTIONS,
-                     "'DiscreteMetaAction' (optionally inside 'MultiAgentAction')")  # fmt: skip
-    return _resolve_discrete_meta(act_cfg)
+# highway-env type name -> resolver of its options, for each of the two config dicts.
+OBSERVATION_TYPES = {"Kinematics": _resolve_kinematics}
+ACTION_TYPES = {"DiscreteMetaAction": _resolve_discrete_meta}
+
+
+def _resolve_typed(value: Any, where: str, wrapper: str, inner_key: str, default: str,
+                   known: tuple[str, ...], resolvers: dict) -> dict:  # fmt: skip
+    """An observation or action config dict, resolved by the resolver of its type; the
+    multi-agent wrapper type (`wrapper`, holding `inner_key`) is resolved around it."""
+    cfg = _type_dict(value, f"config[{where!r}]", known)
+    if cfg["type"] == wrapper:
+        _check_keys(cfg, {"type": 0, inner_key: 0}, where)
+        inner = _type_dict(cfg.get(inner_key, {"type": default}), f"{where}[{inner_key!r}]", known)
+        if inner["type"] == wrapper:
+            raise ValueError(f"{where} {inner_key} cannot itself be a {wrapper}")
+        resolved = _resolve_typed(inner, where, wrapper, inner_key, default, known, resolvers)
+        return {"type": wrapper, inner_key: resolved}
+    if cfg["type"] not in resolvers:
+        supported = ", ".join(repr(t) for t in resolvers)
+        _unsupported(where, cfg["type"], known, f"{supported} (optionally inside {wrapper!r})")
+    return resolvers[cfg["type"]](cfg)
+
+
+def _resolve_observation(value: Any) -> dict:
+    return _resolve_typed(value, "observation", "MultiAgentObservation", "observation_config",
+                          "Kinematics", HIGHWAY_ENV_OBSERVATIONS, OBSERVATION_TYPES)  # fmt: skip
+
+
+def _resolve_action(value: Any) -> dict:
+    return _resolve_typed(value, "action", "MultiAgentAction", "action_config",
+                          "DiscreteMetaAction", HIGHWAY_ENV_ACTIONS, ACTION_TYPES)  # fmt: skip
 
 
 # --------------------------------------------------------------------------- env config
