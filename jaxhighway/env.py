@@ -85,7 +85,7 @@ class HighwayEnv:
         # on a top-level jit, so calls from inside a trace use plain jits.
         options = compiler_options()
         self._reset = jax.jit(self.reset_env, compiler_options=options)
-        # A checked env checks top-level calls on the host, before and after the step.
+        # A checked env checks top-level calls' actions on the host, before the step.
         self._step = jax.jit(
             functools.partial(self._step_auto_reset, device_checks=False),
             compiler_options=options,
@@ -168,7 +168,9 @@ class HighwayEnv:
 
         def redo(carry):
             _, _, zero = carry
-            start = vehicles.replace(position=vehicles.position + zero)
+            # x - 0 keeps every value and the sign of zeros; XLA cannot fold it (zero is a
+            # loop carry, not a constant).
+            start = vehicles.replace(position=vehicles.position - zero)
             return self._frames(start, params, exhaustive=True)[0], jnp.zeros((), bool), zero * 0.5
 
         zero = jnp.zeros((), vehicles.position.dtype)
