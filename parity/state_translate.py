@@ -72,12 +72,40 @@ def state_from_highway_env(hw_env: Any) -> EnvState:
     )
 
 
+def behaviour_params(hw_env: Any, params: EnvParams) -> EnvParams:
+    """`params` with the traffic class's IDM/MOBIL constants and the lane speed limit that
+    the highway-env env actually uses (class attributes a user may have changed)."""
+    from highway_env import utils
+
+    u = hw_env.unwrapped
+    traffic = utils.class_from_path(u.config["other_vehicles_type"])
+    lane = u.road.network.get_lane(("0", "1", 0))  # the straight road's lanes share one limit
+    return params.replace(
+        speed_limit=lane.speed_limit,
+        idm=params.idm.replace(
+            acc_max=traffic.ACC_MAX,
+            comfort_acc_max=traffic.COMFORT_ACC_MAX,
+            comfort_acc_min=traffic.COMFORT_ACC_MIN,
+            distance_wanted=traffic.DISTANCE_WANTED,
+            time_wanted=traffic.TIME_WANTED,
+            delta_range=list(traffic.DELTA_RANGE),
+        ),
+        mobil=params.mobil.replace(
+            politeness=traffic.POLITENESS,
+            lane_change_min_acc_gain=traffic.LANE_CHANGE_MIN_ACC_GAIN,
+            lane_change_max_braking_imposed=traffic.LANE_CHANGE_MAX_BRAKING_IMPOSED,
+            lane_change_delay=traffic.LANE_CHANGE_DELAY,
+        ),
+    )
+
+
 def from_highway_env(
     hw_env: Any, checked: bool = False, bit_exact: bool = False
 ) -> tuple[HighwayEnv, EnvParams, EnvState]:
     """Build the jaxhighway env, params and state that mirror a highway-env env.
 
-    `checked` and `bit_exact` are passed to `jaxhighway.make`.
+    `checked` and `bit_exact` are passed to `jaxhighway.make`; the params carry the
+    IDM/MOBIL constants of highway-env's traffic class as they are (`behaviour_params`).
 
     Works after `reset` or mid-episode. Vehicles are in `road.vehicles` order, so
     `env.step_env(key, state, action, params)` and `hw_env.step(action)` describe the
@@ -94,4 +122,4 @@ def from_highway_env(
     slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
     if tuple(slots) != tuple(env.controlled):
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")
-    return env, params, state_from_highway_env(hw_env)
+    return env, behaviour_params(hw_env, params), state_from_highway_env(hw_env)

@@ -26,7 +26,10 @@ CASES = {
     # Single-agent action and observation with 2 controlled vehicles: highway-env drives,
     # observes and rewards the first; the second keeps its targets.
     "two-controlled-single-action": (
-        "highway-v0", {"controlled_vehicles": 2, "vehicles_count": 10}, [0, 1, 2], 10
+        "highway-v0",
+        {"controlled_vehicles": 2, "vehicles_count": 10},
+        [0, 1, 2],
+        10,
     ),
 }
 
@@ -125,3 +128,23 @@ def _lockstep(case, env_id, config, seeds, n_steps):
     if case == "highway-fast-v0-duration-6":
         assert truncations >= 1
     return compared, crashes, truncations
+
+
+def test_changed_behaviour_constants_are_read_and_followed(monkeypatch):
+    """IDM/MOBIL class constants changed in highway-env reach jaxhighway's params through
+    `from_highway_env`, and lock-step stays within tolerance with them."""
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from parity.lockstep import run_episode
+
+    changed = {"POLITENESS": 0.5, "LANE_CHANGE_DELAY": 0.5, "TIME_WANTED": 1.0,
+               "COMFORT_ACC_MAX": 2.0, "DELTA_RANGE": [3.0, 5.0]}  # fmt: skip
+    for name, value in changed.items():
+        monkeypatch.setattr(IDMVehicle, name, value)
+    _, params, _ = from_highway_env(H.make_hw("highway-fast-v0", {}, seed=0))
+    assert float(params.mobil.politeness) == 0.5 and float(params.mobil.lane_change_delay) == 0.5
+    assert float(params.idm.time_wanted) == 1.0 and float(params.idm.comfort_acc_max) == 2.0
+    assert np.asarray(params.idm.delta_range).tolist() == [3.0, 5.0]
+    for seed in (0, 1):
+        result = run_episode("highway-fast-v0", {}, seed, "random", until_truncated=True)
+        assert result.first_divergence is None and result.first_over_tolerance is None, result
