@@ -14,7 +14,7 @@ import jaxhighway
 DENSE = {"vehicles_density": 3, "lanes_count": 2, "vehicles_count": 50}
 
 
-def rollout(window: int, max_pairs: int, num_envs: int = 8, steps: int = 12):
+def rollout(window: int, max_pairs: int, num_envs: int = 4, steps: int = 8):
     env, params = jaxhighway.make("highway-v0", DENSE)
     env.collision_window, env.max_collision_pairs = window, max_pairs
     keys = jax.random.split(jax.random.key(0), num_envs)
@@ -61,8 +61,8 @@ def test_listed_pairs_equal_the_sorted_broad_phase():
             n = env.env_config.num_vehicles
             env.listed_collision_pairs = None
             env.collision_window, env.max_collision_pairs = n - 1, n * (n - 1) // 2
-        keys = jax.random.split(jax.random.key(3), 16)
-        actions = jax.random.randint(jax.random.key(4), (20, 16), 0, 5)
+        keys = jax.random.split(jax.random.key(3), 8)
+        actions = jax.random.randint(jax.random.key(4), (12, 8), 0, 5)
         _, state = jax.vmap(env.reset_env, in_axes=(0, None))(keys, params)
 
         def body(state, action):

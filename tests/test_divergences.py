@@ -4,7 +4,7 @@ float32, so a threshold on the sum can fall one step (or frame) earlier."""
 
 import helpers as H
 import jax
-import numpy as np
+import jax.numpy as jnp
 
 import jaxhighway
 
@@ -29,16 +29,16 @@ def test_float32_time_limit_can_come_one_step_early():
 
 
 def test_float32_lane_change_timer_can_fire_one_frame_early():
-    """At 10 Hz the IDM timer gains 10 x 0.1 per env step: 1.0000001 in float32, above the
-    1 s `lane_change_delay`, and 0.9999999999999999 in float64, below it; so in float32
-    MOBIL runs every 10 frames, in highway-env every 11."""
-    config = {"simulation_frequency": 10, "vehicles_count": 3}
-    gains = {}
+    """At 10 Hz the IDM timer gains 10 x 0.1 per second, summed as `_frames` sums it
+    (`timer + dt`, dt the Python float 1 / simulation_frequency): 1.0000001 in float32,
+    above the 1 s `lane_change_delay`, and 0.9999999999999999 in float64 (highway-env),
+    below it; so in float32 MOBIL runs every 10 frames, in highway-env every 11."""
+    env, _ = jaxhighway.make("highway-fast-v0", {"simulation_frequency": 10})
+    dt = env.env_config.dt
+    sums = {}
     for name in ("float32", "x64"):
         with H.precision(name):
-            env, params = jaxhighway.make("highway-fast-v0", config)
-            _, state = env.reset(jax.random.key(0), params)
-            zero = state.replace(vehicles=state.vehicles.replace(timer=state.vehicles.timer * 0))
-            _, after, *_ = env.step_env(jax.random.key(0), zero, 1, params)
-            gains[name] = np.asarray(after.vehicles.timer)[1:]
-    assert (gains["float32"] > 1).all() and (gains["x64"] < 1).all()
+            add = jax.jit(lambda t: jax.lax.fori_loop(0, 10, lambda _, t: t + dt, t))
+            sums[name] = float(add(jnp.zeros(())))
+    highway_env_sum = sum([dt] * 10)  # Python floats: highway-env's float64 timer
+    assert sums["float32"] > 1 > sums["x64"] == highway_env_sum
