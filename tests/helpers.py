@@ -235,23 +235,23 @@ def jh_neighbours(position, lane, lanes_count: int):
 
 def jh_corners(position, heading):
     """(..., 4, 2) rectangle corners in highway-env's polygon order."""
-    from jaxhighway.collisions import rect_corners
+    from jaxhighway.sat import rect_corners
 
     return rect_corners(position, heading)
 
 
 def jh_polygons_intersecting(a, b, displacement_a, displacement_b):
     """(intersecting, will_intersect, translation) of rectangles a, b (..., 4, 2)."""
-    from jaxhighway.collisions import polygons_intersecting
+    from jaxhighway.sat import polygons_intersecting
 
     return polygons_intersecting(a, b, displacement_a, displacement_b)
 
 
 def jh_rectangles_intersecting(pos_a, heading_a, pos_b, heading_b, displacement_a, displacement_b):
-    """`collisions.rectangles_intersecting` of vehicles given by centres and headings."""
+    """`sat.rectangles_intersecting` of vehicles given by centres and headings."""
     import jax.numpy as jnp
 
-    from jaxhighway.collisions import rectangles_intersecting
+    from jaxhighway.sat import rectangles_intersecting
 
     def direction(h):
         return jnp.stack([jnp.cos(h), jnp.sin(h)], -1)
