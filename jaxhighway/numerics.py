@@ -3,13 +3,15 @@
 highway-env computes with NumPy on float64 scalars. XLA rounds a few operations
 differently: its tan, arctan, arcsin and pow differ from NumPy's in the last bit for
 0.1-25% of inputs, and on CPUs with FMA it contracts `a * b + c` into one rounding where
-NumPy rounds twice. NumPy itself fuses in one place: a 2-vector `np.dot` (OpenBLAS's
-`ddot`) is `fma(x1, y1, x0 * y0)`. Each function here takes `exact`: False gives XLA's
+NumPy rounds twice. NumPy itself may fuse in one place: a 2-vector `np.dot` (OpenBLAS's
+`ddot`) is `fma(x1, y1, x0 * y0)` on some CPUs and rounds twice on others
+(`numpy_dot_rounding` probes it). Each function here takes `exact`: False gives XLA's
 own (fast) operation, True NumPy's result bit for bit:
 
 - transcendentals are computed by NumPy through `jax.pure_callback` (a host round trip
   per call; batched under `vmap`);
-- `dot2` uses an error-free emulation of the fused multiply-add, which is exact only
+- `dot2` rounds as the machine's `np.dot`, with an error-free emulation of the fused
+  multiply-add where it fuses, which is exact only
   while XLA itself does not contract multiply-adds: the process must start with
   `XLA_FLAGS=--xla_cpu_max_isa=AVX` (CPUs without FMA), see `fma_contraction_off`.
 
@@ -119,10 +121,35 @@ def fma(a: Array, b: Array, c: Array) -> Array:
     return s + (t + e)
 
 
+@functools.cache
+def numpy_dot_rounding() -> str:
+    """How this machine's NumPy rounds a 2-vector `np.dot` (OpenBLAS's `ddot`, whose
+    kernel is picked for the CPU at run time): "fma10" = fma(x1, y1, x0 y0) (seen on
+    AVX-512 Xeons), "fma01" = fma(x0, y0, x1 y1), or "plain" = x0 y0 + x1 y1 rounded
+    twice (seen on AVX2 EPYCs).
+
+    Probed with 2-vectors whose products are inexact: (1 + 2^-30)(1 - 2^-30) - 1 is
+    -2^-60 fused and 0 rounded twice.
+    """
+    u = 2.0**-30
+    first = float(np.dot(np.array([1 + u, 1.0]), np.array([1 - u, -1.0])))
+    second = float(np.dot(np.array([1.0, 1 + u]), np.array([-1.0, 1 - u])))
+    if first == 0.0 and second != 0.0:
+        return "fma10"
+    if first != 0.0 and second == 0.0:
+        return "fma01"
+    return "plain"
+
+
 def dot2(x0: Array, x1: Array, y0: Array, y1: Array, exact: bool = False) -> Array:
-    """x0 y0 + x1 y1; with `exact`, NumPy's `np.dot` of 2-vectors, fma(x1, y1, x0 y0)."""
+    """x0 y0 + x1 y1; with `exact`, rounded as this machine's NumPy rounds a 2-vector
+    `np.dot` (`numpy_dot_rounding`)."""
     if exact:
-        return fma(x1, y1, x0 * y0)
+        mode = numpy_dot_rounding()
+        if mode == "fma10":
+            return fma(x1, y1, x0 * y0)
+        if mode == "fma01":
+            return fma(x0, y0, x1 * y1)
     return x0 * y0 + x1 * y1
 
 

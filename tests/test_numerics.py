@@ -16,8 +16,18 @@ def test_transcendentals_equal_numpy_bitwise(x64, name):
     x = np.random.default_rng(0).uniform(-1, 1, 20_000)
     fn = jax.jit(lambda x: numerics.elementwise(lambda xp, x: getattr(xp, name)(x), x, exact=True))
     np.testing.assert_array_equal(np.asarray(fn(x)), getattr(np, name)(x))
-    # XLA's own differs on some of these inputs, which is why `exact` exists.
-    assert np.any(np.asarray(jax.jit(getattr(jnp, name))(x)) != getattr(np, name)(x))
+    # (XLA's own differs from NumPy's on some inputs on some CPUs, which is why `exact`
+    # exists; which functions differ depends on the machine's NumPy kernels.)
+
+
+def test_dot2_rounds_as_numpy_dot(x64):
+    rng = np.random.default_rng(4)
+    x, y = rng.normal(size=(2, 20_000)) * 50, rng.normal(size=(2, 20_000))
+    want = np.array([np.dot(x[:, k], y[:, k]) for k in range(x.shape[1])])
+    ours = jax.jit(lambda x, y: numerics.dot2(x[0], x[1], y[0], y[1], exact=True))(x, y)
+    if numerics.fma_contraction_off():  # else XLA fuses the plain sum itself
+        np.testing.assert_array_equal(np.asarray(ours), want)
+    assert numerics.numpy_dot_rounding() in ("plain", "fma10", "fma01")
 
 
 def test_elementwise_chain_is_one_numpy_expression(x64):
