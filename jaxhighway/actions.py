@@ -119,9 +119,32 @@ def apply_meta_action(
 
     Source: highway_env/vehicle/controller.py::MDPVehicle.act, ControlledVehicle.act
     """
+    meta = meta_actions(action, config)
+    v = speed_targets(vehicles, controlled, meta, params, config)
+    target = v.target_lane_index[controlled]
+    step = jnp.where(meta == LANE_RIGHT, 1, jnp.where(meta == LANE_LEFT, -1, 0))
+    candidate = jnp.clip(target + step, 0, config.lanes_count - 1).astype(jnp.int32)
+    s, r = local_coordinates(v.position[controlled], candidate)
+    lane_change = (step != 0) & is_reachable_from(s, r)
+    target = jnp.where(lane_change, candidate, target)
+    return v.replace(target_lane_index=v.target_lane_index.at[controlled].set(target))
+
+
+def meta_actions(action: Array, config: EnvConfig) -> Array:
+    """(num_agents,) meta actions (LANE_LEFT..SLOWER) of action ids; invalid ids give IDLE."""
     table = jnp.asarray(meta_action_table(config), jnp.int32)
     valid = action_in_range(action, config)
-    meta = jnp.where(valid, table[jnp.clip(action, 0, config.num_actions - 1)], IDLE)
+    return jnp.where(valid, table[jnp.clip(action, 0, config.num_actions - 1)], IDLE)
+
+
+def speed_targets(
+    vehicles: Vehicles, controlled: Array, meta: Array, params, config: EnvConfig
+) -> Vehicles:
+    """Vehicles with the controlled ones' speed index and target speed moved one step on
+    the grid for FASTER/SLOWER, from the index of the *current* speed.
+
+    Source: highway_env/vehicle/controller.py::MDPVehicle.act
+    """
     v = vehicles
     n_speeds = config.num_target_speeds
     speed = v.speed[controlled]
@@ -133,14 +156,7 @@ def apply_meta_action(
     target_speed = jnp.where(
         speed_change, params.target_speeds[new_index], v.target_speed[controlled]
     )
-    target = v.target_lane_index[controlled]
-    step = jnp.where(meta == LANE_RIGHT, 1, jnp.where(meta == LANE_LEFT, -1, 0))
-    candidate = jnp.clip(target + step, 0, config.lanes_count - 1).astype(jnp.int32)
-    s, r = local_coordinates(v.position[controlled], candidate)
-    lane_change = (step != 0) & is_reachable_from(s, r)
-    target = jnp.where(lane_change, candidate, target)
     return v.replace(
         speed_index=v.speed_index.at[controlled].set(speed_index),
         target_speed=v.target_speed.at[controlled].set(target_speed),
-        target_lane_index=v.target_lane_index.at[controlled].set(target),
     )

@@ -14,8 +14,6 @@ from typing import Any
 
 import numpy as np
 
-ENV_IDS = ("highway-v0", "highway-fast-v0")
-
 IDM_VEHICLE = "highway_env.vehicle.behavior.IDMVehicle"
 
 KINEMATICS_FEATURES = (
@@ -121,18 +119,21 @@ MAX_LANES = 256
 MAX_FRAMES_PER_STEP = 1000
 
 
-def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int = 10) -> dict:
+def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int | None = 10) -> dict:
     """highway-env config of K controlled vehicles with MultiAgentAction of
-    DiscreteMetaAction and MultiAgentObservation of Kinematics (defaults: the 3 + 10 setup)."""
-    return {
+    DiscreteMetaAction and MultiAgentObservation of Kinematics (defaults: the 3 + 10 setup).
+    `vehicles_count=None` leaves the traffic to the scenario (merge-v0 has no such key)."""
+    config = {
         "controlled_vehicles": controlled_vehicles,
-        "vehicles_count": vehicles_count,
         "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
         "observation": {
             "type": "MultiAgentObservation",
             "observation_config": {"type": "Kinematics"},
         },
     }
+    if vehicles_count is not None:
+        config["vehicles_count"] = vehicles_count
+    return config
 
 
 # --------------------------------------------------------------------------- value checks
@@ -325,22 +326,28 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
         ValueError: unknown env id or key, or a value out of its allowed range.
         NotImplementedError: a highway-env option jaxhighway does not support yet.
     """
-    if env_id not in ENV_IDS:
-        raise ValueError(f"unknown env id {env_id!r}; allowed: {list(ENV_IDS)}")
+    from jaxhighway.scenarios import scenario_of
+
+    scenario = scenario_of(env_id)
     if config is not None and not isinstance(config, dict):
         raise ValueError(f"config must be a dict of highway-env keys or None; got {config!r}")
-    defaults = {**copy.deepcopy(HIGHWAY_DEFAULTS), **EXTRA_DEFAULTS}
-    if env_id == "highway-fast-v0":
-        defaults.update(FAST_OVERRIDES)
+    cfg = resolve_common(scenario.default_config(env_id), config)
+    scenario.validate(cfg)
+    return cfg
+
+
+def resolve_common(defaults: dict, config: dict | None) -> dict:
+    """`defaults` updated with `config`, with the keys every env shares checked (those of
+    AbstractEnv, the observation/action types, the reward terms present)."""
     config = dict(config or {})
     _check_keys(config, defaults, "config")
-    cfg = {**defaults, **copy.deepcopy(config)}
+    cfg = {**copy.deepcopy(defaults), **copy.deepcopy(config)}
     cfg["observation"] = _resolve_observation(cfg["observation"])
     cfg["action"] = _resolve_action(cfg["action"])
-
-    lanes = _int(cfg, "lanes_count", 1, MAX_LANES)
-    _int(cfg, "vehicles_count", 0, MAX_VEHICLES - 1)
-    _int(cfg, "controlled_vehicles", 1, MAX_VEHICLES - cfg["vehicles_count"])
+    if "vehicles_count" in cfg:
+        _int(cfg, "vehicles_count", 0, MAX_VEHICLES - 1)
+    if "controlled_vehicles" in cfg:
+        _int(cfg, "controlled_vehicles", 1, MAX_VEHICLES - cfg.get("vehicles_count", 0))
     sim = _real(cfg, "simulation_frequency", positive=True)
     policy = _real(cfg, "policy_frequency", positive=True)
     if policy > sim:
@@ -349,27 +356,15 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
         _fail("config", "simulation_frequency", sim,
               f"at most {MAX_FRAMES_PER_STEP} frames per env step "
               f"(simulation_frequency // policy_frequency)")  # fmt: skip
-    for key in ("duration", "ego_spacing", "vehicles_density"):
-        _real(cfg, key, positive=True)
-    lane_id = cfg["initial_lane_id"]
-    if lane_id is not None:
-        if not (_is_int(lane_id) and -lanes <= lane_id < lanes):
-            _fail("config", "initial_lane_id", lane_id,
-                  f"it must be None or an int in [{-lanes}, {lanes - 1}] (negative ids count "
-                  "from the last lane, as highway-env's list indexing does)")  # fmt: skip
-        cfg["initial_lane_id"] = int(lane_id) % lanes
-    for key in ("collision_reward", "right_lane_reward", "high_speed_reward", "lane_change_reward"):
-        _real(cfg, key)
-    cfg["reward_speed_range"] = _pair(cfg, "reward_speed_range")
+    for key in cfg:
+        if key.endswith("_reward") and key != "normalize_reward":
+            _real(cfg, key)
+    if "reward_speed_range" in cfg:
+        cfg["reward_speed_range"] = _pair(cfg, "reward_speed_range")
     for key in BOOL_KEYS:
-        cfg[key] = _bool(cfg, key)
+        if key in cfg:
+            cfg[key] = _bool(cfg, key)
     cfg["offscreen_rendering"] = _bool(cfg, "offscreen_rendering", none=True)
-    if cfg["normalize_reward"] and (
-        cfg["collision_reward"] == cfg["high_speed_reward"] + cfg["right_lane_reward"]
-    ):
-        _fail("config", "collision_reward", cfg["collision_reward"],
-              "with normalize_reward it must differ from high_speed_reward + right_lane_reward "
-              "(the normalisation divides by their difference)")  # fmt: skip
     if cfg["multi_agent_termination"] not in TERMINATION_MODES:
         _fail("config", "multi_agent_termination", cfg["multi_agent_termination"],
               f"allowed: {list(TERMINATION_MODES)}")  # fmt: skip
@@ -394,3 +389,31 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
     if cfg["manual_control"]:
         raise NotImplementedError("manual_control=True is not supported")
     return cfg
+
+
+def validate_highway(cfg: dict) -> None:
+    """The checks of highway-v0's own keys (in place: `initial_lane_id` normalised)."""
+    lanes = _int(cfg, "lanes_count", 1, MAX_LANES)
+    for key in ("duration", "ego_spacing", "vehicles_density"):
+        _real(cfg, key, positive=True)
+    lane_id = cfg["initial_lane_id"]
+    if lane_id is not None:
+        if not (_is_int(lane_id) and -lanes <= lane_id < lanes):
+            _fail("config", "initial_lane_id", lane_id,
+                  f"it must be None or an int in [{-lanes}, {lanes - 1}] (negative ids count "
+                  "from the last lane, as highway-env's list indexing does)")  # fmt: skip
+        cfg["initial_lane_id"] = int(lane_id) % lanes
+    if cfg["normalize_reward"] and (
+        cfg["collision_reward"] == cfg["high_speed_reward"] + cfg["right_lane_reward"]
+    ):
+        _fail("config", "collision_reward", cfg["collision_reward"],
+              "with normalize_reward it must differ from high_speed_reward + right_lane_reward "
+              "(the normalisation divides by their difference)")  # fmt: skip
+
+
+def highway_defaults(env_id: str) -> dict:
+    """highway-v0's (or highway-fast-v0's) default config, jaxhighway's keys included."""
+    defaults = {**copy.deepcopy(HIGHWAY_DEFAULTS), **EXTRA_DEFAULTS}
+    if env_id == "highway-fast-v0":
+        defaults.update(FAST_OVERRIDES)
+    return defaults

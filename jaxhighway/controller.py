@@ -19,20 +19,39 @@ from jaxhighway.road import local_coordinates
 from jaxhighway.utils import divide, not_zero, wrap_to_pi
 
 
-def _slip_sine(
-    position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool
+def slip_sine(
+    lateral: Array,
+    lane_future_heading: Array | float,
+    heading: Array,
+    speed: Array,
+    exact: bool = False,
 ) -> Array:
-    """sin of the slip angle that tracks the centre of `target_lane`, in [-1, 1]."""
-    _, r = local_coordinates(position, target_lane)
-    # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
-    lane_future_heading = 0.0
-    lateral_speed_command = -KP_LATERAL * r
+    """sin of the slip angle that tracks a lane centre, in [-1, 1] (...,).
+
+    Args:
+        lateral: (...,) lateral coordinate r on the target lane [m].
+        lane_future_heading: (...,) target lane heading at s + speed TAU_PURSUIT [rad].
+        heading, speed: (...,) [rad], [m/s].
+        exact: NumPy's transcendentals.
+
+    Source: highway_env/vehicle/controller.py::ControlledVehicle.steering_control
+    """
+    lateral_speed_command = -KP_LATERAL * lateral
     sine_command = jnp.clip(lateral_speed_command / not_zero(speed), -1, 1)
     # XLA:CPU's arcsin costs ~15 ns per element; the polynomial one ~1 ns.
     heading_command = arcsin(sine_command, exact) if exact else trig.arcsin(sine_command)
     heading_ref = lane_future_heading + jnp.clip(heading_command, -jnp.pi / 4, jnp.pi / 4)
     heading_rate_command = KP_HEADING * wrap_to_pi(heading_ref - heading, exact)
     return jnp.clip(LENGTH / 2 / not_zero(speed) * heading_rate_command, -1, 1)
+
+
+def _slip_sine(
+    position: Array, heading: Array, speed: Array, target_lane: Array, exact: bool
+) -> Array:
+    """`slip_sine` towards the centre of straight-road lane `target_lane`."""
+    _, r = local_coordinates(position, target_lane)
+    # Straight lanes: heading_at(s + speed * TAU_PURSUIT) is 0 wherever the pursuit point is.
+    return slip_sine(r, 0.0, heading, speed, exact)
 
 
 def steering_control(
@@ -65,7 +84,12 @@ def steering_tangent(
     clipped to +-tan(pi/3): no transcendental, where XLA:CPU's tan, arctan and arcsin
     cost ~20x an exp (about 1.5 ms per frame at 1024 envs x 51 vehicles).
     """
-    x = _slip_sine(position, heading, speed, target_lane, exact)
+    return tangent_of_slip(_slip_sine(position, heading, speed, target_lane, exact), exact)
+
+
+def tangent_of_slip(x: Array, exact: bool = False) -> Array:
+    """tan of the steering angle arctan(2 tan(arcsin x)) clipped to +-pi/3, for slip sines x
+    (`slip_sine`); see `steering_tangent`."""
     if exact:
         limit = MAX_STEERING_ANGLE
         return elementwise(

@@ -29,7 +29,123 @@ from jaxhighway.utils import compiler_options, float_dtype
 MAX_LISTED_PAIRS = 64
 
 
-class HighwayEnv:
+class Env:
+    """What every jaxhighway env shares: gymnax's contract (`reset`/`step` jitted at top
+    level with `jaxhighway.compiler_options()`, traced into the caller's transformations
+    otherwise), auto-reset, the checked-action mode, and the spaces.
+
+    Subclasses set `env_config` fields and implement `reset_env(key, params)`,
+    `observe(state)` and `_step_env(key, state, action, params, device_checks)`.
+    """
+
+    def __init__(
+        self,
+        config: EnvConfig,
+        resolved: dict[str, Any],
+        checked: bool = False,
+        bit_exact: bool = False,
+    ):
+        self.env_config = config
+        self.config = resolved
+        self.checked = checked
+        self.bit_exact = bit_exact
+        self.controlled = np.asarray(config.controlled_index, np.int32)
+        # Top-level calls compile with the CPU options; XLA accepts compiler options only
+        # on a top-level jit, so calls from inside a trace use plain jits.
+        options = compiler_options()
+        self._reset = jax.jit(self.reset_env, compiler_options=options)
+        # A checked env checks top-level calls' actions on the host, before the step.
+        self._step = jax.jit(
+            functools.partial(self._step_auto_reset, device_checks=False),
+            compiler_options=options,
+        )
+        self._traced_reset = jax.jit(self.reset_env)
+        self._traced_step = jax.jit(self.step_auto_reset)
+
+    def _key(self):
+        return (type(self), self.env_config, self.checked, self.bit_exact)
+
+    def __hash__(self) -> int:
+        # Equal configs share jit caches (`self` is a static argument).
+        return hash(self._key())
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Env) and self._key() == other._key()
+
+    # ------------------------------------------------------------------ spaces
+    @property
+    def num_agents(self) -> int:
+        return self.env_config.controlled_vehicles
+
+    @property
+    def multi_agent(self) -> bool:
+        return self.env_config.multi_agent_observation
+
+    @property
+    def num_actions(self) -> int:
+        return self.env_config.num_actions
+
+    @property
+    def observation_shape(self) -> tuple[int, ...]:
+        c = self.env_config
+        single = (c.obs_vehicles_count, len(c.obs_features))
+        return (self.num_agents, *single) if self.multi_agent else single
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        return (self.num_agents,) if self.env_config.multi_agent_action else ()
+
+    def step_env(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """One env step (policy period) without auto-reset. `key` is unused (dynamics are
+        deterministic) and kept for API symmetry. A checked env raises from a host
+        callback on a bad action."""
+        return self._step_env(key, state, action, params, self.checked)
+
+    # ------------------------------------------------------------------ jitted API
+    def reset(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
+        """Sample a new episode (jitted; also callable inside the caller's transformations)."""
+        if _top_level():
+            return self._reset(key, params)
+        return self._traced_reset(key, params)
+
+    def step(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs.
+
+        Jitted, and callable inside the caller's `jit`/`vmap`/`scan`/`shard_map`. With
+        `checked=True`, a bad action raises: a `ValueError` at top level, an error raised
+        from a host callback (a `JaxRuntimeError` carrying the same message) inside a
+        trace.
+        """
+        if not _top_level():
+            return self._traced_step(key, state, action, params)
+        if self.checked:
+            check_action(action, self.env_config, self.num_agents)
+        return self._step(key, state, action, params)
+
+    def step_auto_reset(
+        self, key: Array, state: EnvState, action: Array, params: EnvParams
+    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
+        """`step` without its jit (the function `step` compiles)."""
+        return self._step_auto_reset(key, state, action, params, self.checked)
+
+    def _step_auto_reset(self, key, state, action, params, device_checks: bool):
+        key_step, key_reset = jax.random.split(key)
+        obs_st, state_st, reward, terminated, truncated, info = self._step_env(
+            key_step, state, action, params, device_checks
+        )
+        obs_re, state_re = self.reset_env(key_reset, params)
+        done = info["done"]
+        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
+        obs = jnp.where(done, obs_re, obs_st)
+        info["final_observation"] = obs_st
+        return obs, state, reward, terminated, truncated, info
+
+
+class HighwayEnv(Env):
     """highway-v0 / highway-fast-v0 with K controlled MDP vehicles among IDM/MOBIL traffic.
 
     - Observation: Kinematics, float32 (obs_vehicles, num_features), or
@@ -67,11 +183,6 @@ class HighwayEnv:
         checked: bool = False,
         bit_exact: bool = False,
     ):
-        self.env_config = config
-        self.config = resolved
-        self.checked = checked
-        self.bit_exact = bit_exact
-        self.controlled = np.asarray(config.controlled_index, np.int32)
         # Bounds of the collision broad phase's fast path (beyond them an exhaustive
         # path runs, see `collisions.handle_collisions`).
         self.collision_window = 8
@@ -81,57 +192,15 @@ class HighwayEnv:
         pairs = listed_pairs(config.num_vehicles, config.controlled_index)
         few = len(pairs[0]) <= MAX_LISTED_PAIRS
         self.listed_collision_pairs = pairs if not config.traffic_check_collisions and few else None
-        # Top-level calls compile with the CPU options; XLA accepts compiler options only
-        # on a top-level jit, so calls from inside a trace use plain jits.
-        options = compiler_options()
-        self._reset = jax.jit(self.reset_env, compiler_options=options)
-        # A checked env checks top-level calls' actions on the host, before the step.
-        self._step = jax.jit(
-            functools.partial(self._step_auto_reset, device_checks=False),
-            compiler_options=options,
-        )
-        self._traced_reset = jax.jit(self.reset_env)
-        self._traced_step = jax.jit(self.step_auto_reset)
+        super().__init__(config, resolved, checked, bit_exact)
 
     def _key(self):
         return (
-            self.env_config,
-            self.checked,
-            self.bit_exact,
+            *super()._key(),
             self.collision_window,
             self.max_collision_pairs,
             self.listed_collision_pairs is not None,
         )
-
-    def __hash__(self) -> int:
-        # Equal configs share jit caches (`self` is a static argument).
-        return hash(self._key())
-
-    def __eq__(self, other: object) -> bool:
-        return isinstance(other, HighwayEnv) and self._key() == other._key()
-
-    # ------------------------------------------------------------------ spaces
-    @property
-    def num_agents(self) -> int:
-        return self.env_config.controlled_vehicles
-
-    @property
-    def multi_agent(self) -> bool:
-        return self.env_config.multi_agent_observation
-
-    @property
-    def num_actions(self) -> int:
-        return self.env_config.num_actions
-
-    @property
-    def observation_shape(self) -> tuple[int, ...]:
-        c = self.env_config
-        single = (c.obs_vehicles_count, len(c.obs_features))
-        return (self.num_agents, *single) if self.multi_agent else single
-
-    @property
-    def action_shape(self) -> tuple[int, ...]:
-        return (self.num_agents,) if self.env_config.multi_agent_action else ()
 
     # ------------------------------------------------------------------ pure API
     def reset_env(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
@@ -144,9 +213,9 @@ class HighwayEnv:
         )
         return self.observe(state), state
 
-    def observe(self, state: EnvState) -> Array:
+    def observe(self, state: EnvState, params: EnvParams | None = None) -> Array:
         """Kinematics observation of every agent, or of the first controlled vehicle only
-        (no agent axis) in single-agent mode, as highway-env."""
+        (no agent axis) in single-agent mode, as highway-env (`params` is unused here)."""
         observers = self.controlled if self.multi_agent else self.controlled[:1]
         obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
             state.vehicles, jnp.asarray(observers), self.env_config, self.bit_exact
@@ -212,14 +281,6 @@ class HighwayEnv:
         (vehicles, _, _), exceeded = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles, jnp.any(exceeded)
 
-    def step_env(
-        self, key: Array, state: EnvState, action: Array, params: EnvParams
-    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """One env step (policy period) without auto-reset. `key` is unused (dynamics are
-        deterministic) and kept for API symmetry. A checked env raises from a host
-        callback on a bad action."""
-        return self._step_env(key, state, action, params, self.checked)
-
     def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
@@ -260,48 +321,6 @@ class HighwayEnv:
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
             info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
         return obs, state, reward, terminated, truncated, info
-
-    # ------------------------------------------------------------------ jitted API
-    def reset(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
-        """Sample a new episode (jitted; also callable inside the caller's transformations)."""
-        if _top_level():
-            return self._reset(key, params)
-        return self._traced_reset(key, params)
-
-    def step(
-        self, key: Array, state: EnvState, action: Array, params: EnvParams
-    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """One env step with auto-reset; `info["final_observation"]` is the pre-reset obs.
-
-        Jitted, and callable inside the caller's `jit`/`vmap`/`scan`/`shard_map`. With
-        `checked=True`, a bad action raises: a `ValueError` at top level, an error raised
-        from a host callback (a `JaxRuntimeError` carrying the same message) inside a
-        trace.
-        """
-        if not _top_level():
-            return self._traced_step(key, state, action, params)
-        if self.checked:
-            check_action(action, self.env_config, self.num_agents)
-        return self._step(key, state, action, params)
-
-    def step_auto_reset(
-        self, key: Array, state: EnvState, action: Array, params: EnvParams
-    ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:
-        """`step` without its jit (the function `step` compiles)."""
-        return self._step_auto_reset(key, state, action, params, self.checked)
-
-    def _step_auto_reset(self, key, state, action, params, device_checks: bool):
-        key_step, key_reset = jax.random.split(key)
-        obs_st, state_st, reward, terminated, truncated, info = self._step_env(
-            key_step, state, action, params, device_checks
-        )
-        obs_re, state_re = self.reset_env(key_reset, params)
-        done = info["done"]
-        state = jax.tree.map(lambda r, s: jnp.where(done, r, s), state_re, state_st)
-        obs = jnp.where(done, obs_re, obs_st)
-        info["final_observation"] = obs_st
-        return obs, state, reward, terminated, truncated, info
-
 
 def _top_level() -> bool:
     """Whether no JAX transformation is tracing the caller (its arguments are concrete)."""

@@ -1,6 +1,8 @@
 """Kinematic bicycle model. Port of highway_env/vehicle/kinematics.py::Vehicle.step and
 Vehicle.clip_actions (highway-env 1.12.1)."""
 
+from collections.abc import Callable
+
 import jax
 import jax.numpy as jnp
 from jax import Array
@@ -61,6 +63,7 @@ def step_kinematics(
     lanes_count: int,
     direction: Array,
     exact: bool = False,
+    closest_lane: Callable[[Array, Array], Array] | None = None,
 ) -> Vehicles:
     """One explicit-Euler step of every vehicle, then pending impacts and the lane update.
 
@@ -73,6 +76,8 @@ def step_kinematics(
         lanes_count: number of lanes (static).
         direction: (num_vehicles, 2) (cos, sin) of the current heading.
         exact: NumPy's transcendentals (see `jaxhighway.numerics`).
+        closest_lane: (position, heading) -> lane ids of a road network; None for the
+            straight road of `lanes_count` lanes.
 
     Returns:
         The stepped vehicles (timer not included; see `step_timers`).
@@ -108,5 +113,7 @@ def step_kinematics(
         crashed=crashed,
         impact=jnp.zeros_like(v.impact),
         has_impact=jnp.zeros_like(v.has_impact),
-        lane_index=closest_lane_index(position, heading, lanes_count, exact),
+        lane_index=closest_lane_index(position, heading, lanes_count, exact)
+        if closest_lane is None
+        else closest_lane(position, heading),
     )

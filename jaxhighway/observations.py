@@ -81,10 +81,8 @@ def observe_kinematics(
     Source: highway_env/envs/common/observation.py::KinematicObservation.observe
     """
     n = vehicles.speed.shape[0]
-    count = config.obs_vehicles_count - 1
     table = feature_table(vehicles, config.observe_intentions)
     feats = jnp.stack([table[f] for f in config.obs_features], axis=-1)  # (N, F)
-    me = feats[observer]
     # 1. Close vehicles in highway-env's order.
     delta = vehicles.position - vehicles.position[observer]
     dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
@@ -92,7 +90,31 @@ def observe_kinematics(
     close = (dist < PERCEPTION_DISTANCE) & (jnp.arange(n) != observer)
     if not config.see_behind:
         close = close & (dx > -2 * LENGTH)
-    key = jnp.where(close, jnp.abs(dx), jnp.inf)
+    return kinematics_rows(feats, observer, close, jnp.abs(dx), config)
+
+
+def kinematics_rows(
+    feats: Array, observer: Array, close: Array, sort_key: Array, config: EnvConfig
+) -> Array:
+    """The Kinematics observation from every object's features.
+
+    Args:
+        feats: (num_objects, num_features) absolute features, in `config.obs_features`
+            order (vehicles, then obstacles).
+        observer: () int row of the observer.
+        close: (num_objects,) bool, objects highway-env's `close_objects_to` keeps.
+        sort_key: (num_objects,) |lane distance| to the observer, sorted stably.
+        config: static config.
+
+    Returns:
+        (obs_vehicles, num_features) float32.
+
+    Source: highway_env/envs/common/observation.py::KinematicObservation.observe
+    """
+    n = feats.shape[0]
+    count = config.obs_vehicles_count - 1
+    me = feats[observer]
+    key = jnp.where(close, sort_key, jnp.inf)
     kept = min(count, n)
     order = jnp.argsort(key, stable=True)[:kept]
     present = close[order]

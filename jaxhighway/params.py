@@ -34,7 +34,10 @@ class EnvConfig:
         obs_features: Kinematics feature names, in column order.
         obs_vehicles_count: rows of the Kinematics observation.
         features_range: ((name, lo, hi), ...) or None for highway-env's lazy default.
-        absolute, normalize, clip, see_behind, observe_intentions: Kinematics options.
+        absolute, normalize, clip, see_behind, observe_intentions, include_obstacles:
+            Kinematics options.
+        controlled_slots: slots of the controlled vehicles where a scenario places them
+            (road networks: first); None for the highway's interleaved spawn order.
     """
 
     env_id: str
@@ -58,6 +61,8 @@ class EnvConfig:
     clip: bool
     see_behind: bool
     observe_intentions: bool
+    include_obstacles: bool = True
+    controlled_slots: tuple[int, ...] | None = None
 
     @property
     def num_vehicles(self) -> int:
@@ -81,7 +86,10 @@ class EnvConfig:
 
     @property
     def controlled_index(self) -> tuple[int, ...]:
-        """Slot of each controlled vehicle in `road.vehicles` order (interleaved spawn)."""
+        """Slot of each controlled vehicle in `road.vehicles` order (interleaved spawn on
+        the highway)."""
+        if self.controlled_slots is not None:
+            return self.controlled_slots
         bins = near_split(self.vehicles_count, self.controlled_vehicles)
         starts = np.cumsum([0] + [b + 1 for b in bins[:-1]])
         return tuple(int(s) for s in starts)
@@ -238,8 +246,8 @@ def near_split(x: int, num_bins: int) -> list[int]:
     return [quotient + 1] * remainder + [quotient] * (num_bins - remainder)
 
 
-def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
-    """Split a resolved config dict into the static `EnvConfig` and dynamic `EnvParams`."""
+def interface_fields(cfg: dict) -> dict:
+    """`EnvConfig` fields of the observation and action types of a resolved config."""
     obs = cfg["observation"]
     multi_obs = obs["type"] == "MultiAgentObservation"
     obs = obs["observation_config"] if multi_obs else obs
@@ -247,14 +255,7 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
     multi_act = act["type"] == "MultiAgentAction"
     act = act["action_config"] if multi_act else act
     fr = obs["features_range"]
-    env_config = EnvConfig(
-        env_id=env_id,
-        lanes_count=int(cfg["lanes_count"]),
-        vehicles_count=int(cfg["vehicles_count"]),
-        controlled_vehicles=int(cfg["controlled_vehicles"]),
-        simulation_frequency=cfg["simulation_frequency"],
-        policy_frequency=cfg["policy_frequency"],
-        traffic_check_collisions=env_id != "highway-fast-v0",
+    return dict(
         multi_agent_action=multi_act,
         multi_agent_observation=multi_obs,
         multi_agent_termination=cfg["multi_agent_termination"],
@@ -271,6 +272,29 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         clip=bool(obs["clip"]),
         see_behind=bool(obs["see_behind"]),
         observe_intentions=bool(obs["observe_intentions"]),
+        include_obstacles=bool(obs["include_obstacles"]),
+    )
+
+
+def action_config(cfg: dict) -> dict:
+    """The (inner) action config of a resolved config."""
+    act = cfg["action"]
+    return act["action_config"] if act["type"] == "MultiAgentAction" else act
+
+
+def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
+    """Split a resolved highway config dict into the static `EnvConfig` and dynamic
+    `EnvParams`."""
+    act = action_config(cfg)
+    env_config = EnvConfig(
+        env_id=env_id,
+        lanes_count=int(cfg["lanes_count"]),
+        vehicles_count=int(cfg["vehicles_count"]),
+        controlled_vehicles=int(cfg["controlled_vehicles"]),
+        simulation_frequency=cfg["simulation_frequency"],
+        policy_frequency=cfg["policy_frequency"],
+        traffic_check_collisions=env_id != "highway-fast-v0",
+        **interface_fields(cfg),
     )
     f = float_dtype()
 

@@ -5,9 +5,10 @@ from typing import Any
 import jax
 
 from jaxhighway.config import resolve_config
-from jaxhighway.env import HighwayEnv
+from jaxhighway.env import Env
 from jaxhighway.numerics import BIT_EXACT_XLA_FLAG, fma_contraction_off
-from jaxhighway.params import EnvParams, build
+from jaxhighway.params import EnvParams
+from jaxhighway.scenarios import scenario_of
 
 
 def make(
@@ -15,11 +16,12 @@ def make(
     config: dict[str, Any] | None = None,
     checked: bool = False,
     bit_exact: bool = False,
-) -> tuple[HighwayEnv, EnvParams]:
+) -> tuple[Env, EnvParams]:
     """Create an environment and its default parameters.
 
     Args:
-        env_id: "highway-v0" or "highway-fast-v0".
+        env_id: one of `jaxhighway.ENV_IDS` (highway-env's ids: "highway-v0",
+            "highway-fast-v0", "merge-v0", ...).
         config: highway-env config keys (same names, defaults and meanings), plus
             jaxhighway's `multi_agent_termination` ("agent_0", "any", "all").
         checked: if True, `env.step` raises on a bad action (an id that is not an
@@ -42,8 +44,7 @@ def make(
     resolved = resolve_config(env_id, config)
     if bit_exact:
         check_bit_exact_supported()
-    env_config, params = build(env_id, resolved)
-    return HighwayEnv(env_config, resolved, checked=checked, bit_exact=bit_exact), params
+    return scenario_of(env_id).build(env_id, resolved, checked, bit_exact)
 
 
 def check_bit_exact_supported() -> None:

@@ -10,16 +10,23 @@ from jaxhighway.numerics import dot2
 from jaxhighway.utils import divide
 
 
-def rect_corners(position: Array, heading: Array, exact: bool = False) -> Array:
-    """Corners (..., 4, 2) [m] of vehicle rectangles, in highway-env's polygon order.
+def rect_corners(
+    position: Array,
+    heading: Array,
+    exact: bool = False,
+    length: float = LENGTH,
+    width: float = WIDTH,
+) -> Array:
+    """Corners (..., 4, 2) [m] of rectangles (vehicles by default, 5 x 2 m; obstacles are
+    2 x 2 m), in highway-env's polygon order.
 
     `exact`: NumPy's rounding of the rotation matmul (see `jaxhighway.numerics`).
 
     Source: highway_env/vehicle/objects.py::RoadObject.polygon
     """
     local = jnp.array(
-        [[-LENGTH / 2, -WIDTH / 2], [-LENGTH / 2, WIDTH / 2],
-         [LENGTH / 2, WIDTH / 2], [LENGTH / 2, -WIDTH / 2]],
+        [[-length / 2, -width / 2], [-length / 2, width / 2],
+         [length / 2, width / 2], [length / 2, -width / 2]],
         dtype=position.dtype,
     )  # fmt: skip
     c, s = jnp.cos(heading)[..., None], jnp.sin(heading)[..., None]

@@ -192,6 +192,11 @@ def reset_from_highway_seed(
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an int >= 0 (as gymnasium requires); got {seed!r}")
+    if not isinstance(env, HighwayEnv):  # a road-network scenario replays its own draws
+        vehicles = env.scenario.reset_from_seed(env, params, int(seed))
+        f = float_dtype()
+        state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
+        return env.observe(state, params), state
     other_type = env.config.get("other_vehicles_type")
     if other_type != IDM_VEHICLE:
         raise ValueError(

@@ -11,7 +11,12 @@ from jaxhighway.params import EnvParams
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
-HIGHWAY_ENV_IDS = {"HighwayEnv": "highway-v0", "HighwayEnvFast": "highway-fast-v0"}
+HIGHWAY_ENV_IDS = {
+    "HighwayEnv": "highway-v0",
+    "HighwayEnvFast": "highway-fast-v0",
+    "MergeEnv": "merge-v0",
+    "ConnectedLaneMergeEnv": "merge-v1",
+}
 
 
 def env_id_of(hw_env: Any) -> str:
@@ -29,11 +34,24 @@ def user_config(hw_env: Any) -> dict:
     return dict(hw_env.unwrapped.config)
 
 
+def lane_ids(hw_env: Any) -> dict[tuple, int]:
+    """highway-env's lane index (from, to, id) -> jaxhighway's lane id (graph order)."""
+    graph = hw_env.unwrapped.road.network.graph
+    names = [(f, t, i) for f, tos in graph.items() for t, lanes in tos.items()
+             for i in range(len(lanes))]  # fmt: skip
+    return {name: k for k, name in enumerate(names)}
+
+
 def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
     """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree."""
     from highway_env.vehicle.controller import MDPVehicle
 
     u = hw_env.unwrapped
+    ids = lane_ids(hw_env)
+
+    def lane(index):
+        return ids[(index[0], index[1], int(index[2]))]
+
     f = float_dtype()
     rows = u.road.vehicles
     controlled = {id(v) for v in u.controlled_vehicles}
@@ -46,8 +64,8 @@ def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
         position=arr([v.position for v in rows], f),
         heading=arr([v.heading for v in rows], f),
         speed=arr([v.speed for v in rows], f),
-        lane_index=arr([v.lane_index[2] for v in rows], jnp.int32),
-        target_lane_index=arr([v.target_lane_index[2] for v in rows], jnp.int32),
+        lane_index=arr([lane(v.lane_index) for v in rows], jnp.int32),
+        target_lane_index=arr([lane(v.target_lane_index) for v in rows], jnp.int32),
         target_speed=arr([v.target_speed for v in rows], f),
         speed_index=arr(
             [int(v.speed_index) if isinstance(v, MDPVehicle) else 0 for v in rows], jnp.int32
@@ -79,9 +97,28 @@ def behaviour_params(hw_env: Any, params: EnvParams) -> EnvParams:
 
     u = hw_env.unwrapped
     traffic = utils.class_from_path(u.config["other_vehicles_type"])
-    lane = u.road.network.get_lane(("0", "1", 0))  # the straight road's lanes share one limit
+    if isinstance(params, EnvParams):
+        lane = u.road.network.get_lane(("0", "1", 0))  # the straight road's lanes share one
+        params = params.replace(speed_limit=lane.speed_limit)
+    else:  # a road network: per-lane limits, obstacles, the fixed IDM exponent
+        lanes = [lane for _, tos in u.road.network.graph.items() for _, ls in tos.items()
+                 for lane in ls]  # fmt: skip
+        obstacles = u.road.objects
+        params = params.replace(
+            lanes=params.lanes.replace(
+                speed_limit=jnp.asarray(
+                    [lane.speed_limit for lane in lanes], params.lanes.speed_limit.dtype
+                ),
+            ),
+            obstacles=params.obstacles.replace(
+                position=jnp.asarray(
+                    np.array([o.position for o in obstacles]).reshape(-1, 2), float_dtype()
+                ),
+                heading=jnp.asarray([o.heading for o in obstacles], float_dtype()),
+            ),
+            spawn={**params.spawn, "delta": jnp.asarray(traffic.DELTA, float_dtype())},
+        )
     return params.replace(
-        speed_limit=lane.speed_limit,
         idm=params.idm.replace(
             acc_max=traffic.ACC_MAX,
             comfort_acc_max=traffic.COMFORT_ACC_MAX,
@@ -119,6 +156,10 @@ def from_highway_env(
     env, params = jaxhighway.make(
         env_id_of(hw_env), user_config(hw_env), checked=checked, bit_exact=bit_exact
     )
+    if hasattr(env, "spec"):
+        names = tuple(lane_ids(hw_env))
+        if names != env.spec.names:
+            raise ValueError(f"road lanes {names} differ from jaxhighway's {env.spec.names}")
     slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
     if tuple(slots) != tuple(env.controlled):
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")

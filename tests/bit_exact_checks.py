@@ -28,6 +28,11 @@ KNIFE_EDGES = [
     ("highway-v0", MULTI_AGENT, 15),
     ("highway-v0", MULTI_AGENT, 38),
     ("highway-v0", MULTI_AGENT, 88),
+    # merge-v0: the merger stops and reverses behind the obstacle (low-speed steering);
+    # a SAT translation at a 2-vector dot that NumPy rounds unfused on some CPUs.
+    ("merge-v0", {}, 5),
+    ("merge-v0", {}, 27),
+    ("merge-v1", {}, 5),
 ]
 
 
@@ -106,8 +111,16 @@ def check_knife_edges() -> None:
         print(f"{env_id} {len(config)} keys, seed {seed}: {r.steps} steps bit-identical")
 
 
+def check_lane_kernels() -> None:
+    from test_lanes import compare_lane_kernels
+
+    compare_lane_kernels(exact=True, tol=0.0)
+    print("lane kernels bit-identical to highway-env's")
+
+
 if __name__ == "__main__":
     check_fma()
+    check_lane_kernels()
     check_replay_without_highway_env()
     check_vmap_matches_single()
     check_knife_edges()

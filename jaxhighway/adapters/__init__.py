@@ -21,6 +21,8 @@ import gymnasium
 GYMNASIUM_IDS = {
     "jaxhighway/highway-v0": "highway-v0",
     "jaxhighway/highway-fast-v0": "highway-fast-v0",
+    "jaxhighway/merge-v0": "merge-v0",
+    "jaxhighway/merge-v1": "merge-v1",
 }
 
 _LAZY = {

@@ -1,0 +1,280 @@
+"""The generic road-network environment: reset, frame loop, observation, termination and
+auto-reset for any scenario of `jaxhighway.scenarios` built on a lane table (the dense
+path: every pair of the few tens of vehicles). Port of highway_env/envs/common/abstract.py::
+AbstractEnv.step/_simulate and road/road.py::Road.act/step (highway-env 1.12.1).
+"""
+
+import functools
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax import Array
+
+from jaxhighway.actions import action_ids
+from jaxhighway.collisions import handle_listed_collisions, listed_pairs
+from jaxhighway.constants import DIAGONAL, LENGTH, PERCEPTION_DISTANCE
+from jaxhighway.env import Env, _raise_if_bad_action
+from jaxhighway.kinematics import heading_direction, step_kinematics
+from jaxhighway.lanes import LaneTable, closest_lane, local_angle, local_coordinates, on_lane
+from jaxhighway.network import RoadSpec
+from jaxhighway.network_traffic import (
+    Obstacles,
+    act,
+    apply_meta_action,
+    topology,
+)
+from jaxhighway.numerics import dot2
+from jaxhighway.observations import kinematics_rows
+from jaxhighway.params import VECTOR_FIELDS, EnvConfig, IDMParams, MOBILParams, _checked_replace
+from jaxhighway.sat import polygons_intersecting, rect_corners
+from jaxhighway.types import EnvState, Vehicles
+from jaxhighway.utils import float_dtype
+
+OBSTACLE_SIZE = 2.0  # [m] RoadObject.LENGTH = WIDTH
+OBSTACLE_DIAGONAL = float(np.sqrt(OBSTACLE_SIZE**2 + OBSTACLE_SIZE**2))
+
+
+@struct.dataclass
+class NetworkParams:
+    """Dynamic parameters of a road-network scenario: change or vmap them without
+    retracing (`replace` casts and checks values as `EnvParams.replace` does).
+
+    Attributes:
+        lanes: the road's lane table (geometry, speed limits, forbidden lanes).
+        obstacles: static obstacles.
+        reward_weights: {reward term: weight}, highway-env's config values.
+        reward_speed_range: (2,) speeds mapped to [0, 1] [m/s].
+        normalize_reward: map the reward to [0, 1] (where the scenario does).
+        target_speeds: (num_target_speeds,) MDPVehicle speed grid [m/s].
+        duration: time limit [s] (inf: none, as highway-env's merge-v0).
+        idm, mobil: traffic behaviour constants.
+        spawn: the scenario's spawn parameters {name: array}.
+        policy_frequency: [Hz], static.
+    """
+
+    lanes: LaneTable
+    obstacles: Obstacles
+    reward_weights: dict[str, Array]
+    reward_speed_range: Array
+    normalize_reward: Array
+    target_speeds: Array
+    duration: Array
+    idm: IDMParams
+    mobil: MOBILParams
+    spawn: dict[str, Array]
+    policy_frequency: float = struct.field(pytree_node=False, default=1)
+
+
+NetworkParams.replace = _checked_replace
+assert "target_speeds" in VECTOR_FIELDS
+
+
+def is_on_road(lanes: LaneTable, position: Array, lane: Array, exact: bool = False) -> Array:
+    """Whether vehicles are on their current (closest) lane (bool).
+
+    Source: highway_env/vehicle/objects.py::RoadObject.on_road
+    """
+    rows = lanes.take(lane)
+    s, r = local_coordinates(rows, position, exact)
+    return on_lane(rows, s, r)
+
+
+def handle_obstacle_collisions(
+    v: Vehicles, obstacles: Obstacles, dt: float, direction: Array, exact: bool
+) -> Vehicles:
+    """Collisions of every vehicle with every obstacle, after the vehicle pairs: a
+    vehicle that will intersect an obstacle gets the whole translation as its impact
+    (overriding a vehicle pair's), and both crash when they intersect.
+
+    Source: highway_env/road/road.py::Road.step, vehicle/objects.py::
+    RoadObject.handle_collisions
+    """
+    m = obstacles.position.shape[0]
+    if m == 0:
+        return v
+    f = v.speed.dtype
+    position = obstacles.position.astype(f)
+    delta = position[None, :, :] - v.position[:, None, :]  # (N, M, 2)
+    dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
+    tested = ~(dist > (DIAGONAL + OBSTACLE_DIAGONAL) / 2 + v.speed[:, None] * dt)
+    n = v.speed.shape[0]
+    corners = jnp.broadcast_to(rect_corners(v.position, v.heading, exact)[:, None], (n, m, 4, 2))
+    obstacle_corners = rect_corners(
+        position, obstacles.heading.astype(f), exact, OBSTACLE_SIZE, OBSTACLE_SIZE
+    )
+    obstacle_corners = jnp.broadcast_to(obstacle_corners[None], (n, m, 4, 2))
+    displacement = jnp.broadcast_to((v.speed[:, None] * direction * dt)[:, None], (n, m, 2))
+    inter, will, trans = polygons_intersecting(
+        corners, obstacle_corners, displacement, jnp.zeros_like(displacement), exact
+    )
+    inter, will = inter & tested, will & tested
+    last = jnp.max(jnp.where(will, jnp.arange(m), -1), axis=1)  # the last obstacle wins
+    impact = trans[jnp.arange(n), jnp.maximum(last, 0)]
+    hit = last >= 0
+    return v.replace(
+        crashed=v.crashed | jnp.any(inter, axis=1),
+        impact=jnp.where(hit[:, None], impact, v.impact),
+        has_impact=v.has_impact | hit,
+    )
+
+
+class NetworkEnv(Env):
+    """A scenario of `jaxhighway.scenarios` on a road network: K controlled MDP vehicles
+    among IDM/MOBIL traffic and static obstacles.
+
+    Observation, action, auto-reset, `checked` and `bit_exact` as `HighwayEnv`; reward,
+    termination and spawn from the scenario (see its module). Per-agent reward and
+    termination are the scenario's formulas about each controlled vehicle.
+    """
+
+    def __init__(
+        self,
+        scenario,
+        config: EnvConfig,
+        resolved: dict[str, Any],
+        spec: RoadSpec,
+        checked: bool = False,
+        bit_exact: bool = False,
+    ):
+        self.scenario = scenario
+        self.spec = spec
+        self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
+        self.topology = topology(spec, self.connected_lanes, float_dtype())
+        self.collision_pairs = listed_pairs(config.num_vehicles, tuple(range(config.num_vehicles)))
+        super().__init__(config, resolved, checked, bit_exact)
+
+    def _key(self):
+        return (*super()._key(), self.scenario.name, self.spec, self.connected_lanes)
+
+    # ------------------------------------------------------------------ pure API
+    def reset_env(self, key: Array, params: NetworkParams) -> tuple[Array, EnvState]:
+        """Sample a new episode (no auto-reset logic)."""
+        vehicles = self.scenario.spawn(key, params, self)
+        state = EnvState(
+            vehicles=vehicles, time=jnp.zeros((), float_dtype()), steps=jnp.zeros((), jnp.int32)
+        )
+        return self.observe(state, params), state
+
+    def observe(self, state: EnvState, params: NetworkParams) -> Array:
+        """Kinematics observation of every agent (or of the first controlled vehicle only,
+        without an agent axis, in single-agent mode)."""
+        observers = self.controlled if self.multi_agent else self.controlled[:1]
+        obs = jax.vmap(self._observe_one, in_axes=(None, None, 0))(
+            state.vehicles, params, jnp.asarray(observers)
+        )
+        return obs if self.multi_agent else obs[0]
+
+    def _observe_one(self, v: Vehicles, params: NetworkParams, observer: Array) -> Array:
+        """Source: highway_env/envs/common/observation.py::KinematicObservation.observe,
+        road/road.py::Road.close_objects_to, vehicle/kinematics.py::Vehicle.to_dict."""
+        c, exact = self.env_config, self.bit_exact
+        lanes, obstacles = params.lanes, params.obstacles
+        n, m = v.speed.shape[0], obstacles.position.shape[0]
+        f = v.speed.dtype
+        own = lanes.take(v.lane_index)
+        s, r = local_coordinates(own, v.position, exact)
+        direction = v.direction
+        vehicle_table = {
+            "presence": jnp.ones(n, f), "x": v.position[:, 0], "y": v.position[:, 1],
+            "vx": v.speed * direction[:, 0], "vy": v.speed * direction[:, 1],
+            "heading": v.heading, "cos_h": direction[:, 0], "sin_h": direction[:, 1],
+            "cos_d": jnp.zeros(n, f), "sin_d": jnp.zeros(n, f), "long_off": s, "lat_off": r,
+            "ang_off": local_angle(own, v.heading, s, exact),
+        }  # fmt: skip
+        ob_position = obstacles.position.astype(f)
+        ob_heading = obstacles.heading.astype(f)
+        zeros = jnp.zeros(m, f)
+        # An obstacle's to_dict has no heading or lane offsets (highway-env's DataFrame
+        # fills NaN there); they read 0 here (parity/DIVERGENCES.md).
+        obstacle_table = {
+            "presence": jnp.ones(m, f), "x": ob_position[:, 0], "y": ob_position[:, 1],
+            "vx": zeros, "vy": zeros, "heading": zeros, "cos_h": jnp.cos(ob_heading),
+            "sin_h": jnp.sin(ob_heading), "cos_d": zeros, "sin_d": zeros, "long_off": zeros,
+            "lat_off": zeros, "ang_off": zeros,
+        }  # fmt: skip
+        feats = jnp.stack(
+            [jnp.concatenate([vehicle_table[k], obstacle_table[k]]) for k in c.obs_features], -1
+        )
+        position = jnp.concatenate([v.position, ob_position])
+        lane = jax.tree.map(lambda a: a[observer], own)
+        s_all, _ = local_coordinates(lane, position, exact)
+        lane_distance = s_all - s[observer]
+        delta = position - v.position[observer]
+        dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
+        ahead = lane_distance > -2 * LENGTH
+        is_vehicle = jnp.arange(n + m) < n
+        close = (dist < PERCEPTION_DISTANCE) & (jnp.arange(n + m) != observer)
+        vehicle_close = close & (ahead | c.see_behind)
+        obstacle_close = close & ahead & c.include_obstacles
+        close = jnp.where(is_vehicle, vehicle_close, obstacle_close)
+        return kinematics_rows(feats, observer, close, jnp.abs(lane_distance), c)
+
+    def _frames(self, vehicles: Vehicles, params: NetworkParams) -> Vehicles:
+        c, exact = self.env_config, self.bit_exact
+        dt = c.dt
+        lanes, topo = params.lanes, self.topology
+
+        def closest(position, heading):
+            return closest_lane(lanes, position, heading, exact)
+
+        def frame(carry, _):
+            v, direction = carry
+            # road.act(): every vehicle decides (controlled ones follow their targets).
+            v, tan_steering, acc = act(v, params.obstacles, params, lanes, topo, direction, exact)
+            # road.step(dt): IDM timers, kinematics, then collisions.
+            v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
+            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest)
+            direction = heading_direction(v.heading, exact)
+            v = handle_listed_collisions(v, self.collision_pairs, dt, exact, direction)
+            v = handle_obstacle_collisions(v, params.obstacles, dt, direction, exact)
+            return (v, direction), None
+
+        carry = (vehicles, heading_direction(vehicles.heading, exact))
+        (vehicles, _), _ = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        return vehicles
+
+    def _step_env(self, key, state, action, params, device_checks: bool):
+        del key
+        c = self.env_config
+        ids = action_ids(action, c, self.num_agents)
+        if device_checks:
+            bad_action = functools.partial(_raise_if_bad_action, c, self.num_agents)
+            jax.debug.callback(bad_action, jnp.any(ids < 0), action)
+        time = state.time + 1 / c.policy_frequency
+        vehicles = apply_meta_action(
+            state.vehicles, self.controlled, ids, params, c, params.lanes, self.topology,
+            self.bit_exact,
+        )  # fmt: skip
+        vehicles = self._frames(vehicles, params)
+        state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
+        obs = self.observe(state, params)
+        components = self.scenario.rewards(self, vehicles, ids, params)
+        reward = self.scenario.reward(components, params)
+        terminated = self.scenario.terminated(self, vehicles, params)
+        time_up = time >= params.duration
+        episode_terminated = {
+            "agent_0": terminated[0],
+            "any": jnp.any(terminated),
+            "all": jnp.all(terminated),
+        }[c.multi_agent_termination]
+        truncated = time_up | (episode_terminated & ~terminated)
+        controlled = self.controlled
+        info = {
+            "speed": vehicles.speed[controlled],
+            "crashed": vehicles.crashed[controlled],
+            "on_road": is_on_road(
+                params.lanes, vehicles.position[controlled], vehicles.lane_index[controlled],
+                self.bit_exact,
+            ),  # fmt: skip
+            "rewards": components,
+            "episode_terminated": episode_terminated,
+            "done": episode_terminated | time_up,
+            "collision_exhaustive": jnp.zeros((), bool),
+        }
+        if not self.multi_agent:
+            reward, terminated, truncated = reward[0], terminated[0], truncated[0]
+            info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
+        return obs, state, reward, terminated, truncated, info

@@ -1,0 +1,433 @@
+"""Traffic on road networks, dense path: neighbours, lane continuation, IDM/MOBIL decisions
+and the controlled vehicles' lane targets, for the few tens of vehicles of a scenario.
+Port of highway_env/road/road.py::Road.neighbour_vehicles and RoadNetwork.next_lane,
+vehicle/controller.py::ControlledVehicle.act/follow_road and vehicle/behavior.py::
+IDMVehicle.act/change_lane_policy/mobil/acceleration (highway-env 1.12.1).
+
+Objects are indexed 0 .. N - 1 for the vehicles (in `road.vehicles` order) and N .. N + M - 1
+for the static obstacles (`road.objects`), -1 for none. Every distance is highway-env's
+`lane_distance_to`: longitudinal coordinates on the *ego's current lane*, so it is computed
+per pair (`Geometry.lane_distance`), not from x.
+"""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import struct
+from jax import Array
+
+from jaxhighway.actions import LANE_LEFT, LANE_RIGHT, meta_actions, speed_targets
+from jaxhighway.constants import TAU_PURSUIT, VEHICLE_LENGTH_MARGIN
+from jaxhighway.controller import slip_sine, speed_control, tangent_of_slip
+from jaxhighway.idm import desired_gap, free_road_term
+from jaxhighway.lanes import (
+    LaneTable,
+    after_end,
+    distance,
+    first_argmin,
+    heading_at,
+    is_reachable_from,
+    local_coordinates,
+    on_every_lane,
+    on_lane,
+    position_at,
+)
+from jaxhighway.network import RoadSpec
+from jaxhighway.types import Vehicles
+from jaxhighway.utils import not_zero
+
+
+@struct.dataclass
+class Obstacles:
+    """Static obstacles (highway-env's `Obstacle` in `road.objects`), 2 x 2 m, speed 0.
+
+    Attributes:
+        position: (num_obstacles, 2) [m].
+        heading: (num_obstacles,) [rad].
+    """
+
+    position: Array
+    heading: Array
+
+
+@struct.dataclass
+class RoadTopology:
+    """Static topology of `RoadSpec` as padded int arrays (-1 padded), device constants.
+
+    Attributes:
+        left, right: (L,) side lanes.
+        road: (L,) road id of each lane (lanes on one road share it).
+        next_lanes: (L, C) candidate continuations (`RoadSpec.next_lanes`).
+        search_lanes, search_offsets: (L, S) lanes searched for neighbours (static, NumPy)
+            and the offset [m] added to their longitudinal coordinate (the lane itself
+            first; connected segments too with `neighbour_vehicles_connected_lanes`).
+    """
+
+    left: Array
+    right: Array
+    road: Array
+    next_lanes: Array
+    search_lanes: Array
+    search_offsets: Array
+
+
+def topology(spec: RoadSpec, connected_lanes: bool, dtype) -> RoadTopology:
+    """The padded arrays of a road's topology."""
+
+    def padded(rows, fill, dt):
+        width = max(1, max(len(r) for r in rows))
+        return np.array([list(r) + [fill] * (width - len(r)) for r in rows], dt)
+
+    road_of = {}
+    roads = np.array([road_of.setdefault(lanes, len(road_of)) for lanes in spec.road_lanes])
+    search = spec.connected if connected_lanes else tuple(c[:1] for c in spec.connected)
+    return RoadTopology(
+        left=jnp.asarray(spec.left, jnp.int32),
+        right=jnp.asarray(spec.right, jnp.int32),
+        road=jnp.asarray(roads, jnp.int32),
+        next_lanes=jnp.asarray(padded(spec.next_lanes, -1, np.int32)),
+        search_lanes=padded([[lane for lane, _ in c] for c in search], -1, np.int32),
+        search_offsets=jnp.asarray(padded([[off for _, off in c] for c in search], 0.0,
+                                          np.float64), dtype),  # fmt: skip
+    )
+
+
+@struct.dataclass
+class Geometry:
+    """Per-frame quantities of every object, shared by the decisions.
+
+    Attributes:
+        position: (O, 2) [m] vehicles then obstacles.
+        speed: (O,) [m/s] (0 for obstacles).
+        velocity, direction: (O, 2).
+        lane_s, lane_r: (L, O) [m] local coordinates of every object on every lane.
+        seen_s, seen: (L, O) [m] and bool: each object's coordinate as lane l's
+            neighbour search sees it (on the first of its search lanes it is on, plus
+            that lane's offset) and whether some search lane has it.
+        lane_distance: (N, O) [m], s of object j minus s of vehicle i, both on vehicle
+            i's current lane (`lane_distance_to`).
+        speed_ratio: (N,) max(v, 0) / |not_zero(target speed clipped to the lane's
+            speed limit)|, the IDM free-road ratio.
+    """
+
+    position: Array
+    speed: Array
+    velocity: Array
+    direction: Array
+    lane_s: Array
+    lane_r: Array
+    seen_s: Array
+    seen: Array
+    lane_distance: Array
+    speed_ratio: Array
+
+
+def geometry(
+    v: Vehicles,
+    obstacles: Obstacles,
+    lanes: LaneTable,
+    topo: RoadTopology,
+    direction: Array,
+    exact: bool,
+) -> Geometry:
+    """`Geometry` of the current state; `direction`: (N, 2) (cos, sin) of the headings.
+
+    Every object's local coordinates on every lane are computed once (L x O), and each
+    query below gathers rows of them: cheaper than coordinates per (query, object).
+    """
+    n = v.speed.shape[0]
+    m = obstacles.position.shape[0]
+    f = v.speed.dtype
+    obstacle_direction = jnp.stack([jnp.cos(obstacles.heading), jnp.sin(obstacles.heading)], -1)
+    position = jnp.concatenate([v.position, obstacles.position.astype(f)])
+    s, r = on_every_lane(lanes, position, exact=exact)  # (O, L)
+    s, r = s.T, r.T  # (L, O)
+    rows = jax.tree.map(lambda a: a[:, None] if a.ndim == 1 else a[:, None, :], lanes)
+    on = on_lane(rows, s, r, margin=1.0)
+    search = np.asarray(topo.search_lanes)
+    if search.shape[1] == 1:  # the lane itself only
+        seen_s, seen = s, on
+    else:
+        valid = search >= 0
+        lanes_c = np.maximum(search, 0)
+        s_c = s[lanes_c] + topo.search_offsets[..., None]  # (L, S, O)
+        on_c = on[lanes_c] & valid[..., None]
+        first = jnp.argmax(on_c, axis=1)
+        seen = jnp.any(on_c, axis=1)
+        seen_s = jnp.take_along_axis(s_c, first[:, None, :], axis=1)[:, 0]
+    own_s = s[v.lane_index]  # (N, O)
+    s_self = jnp.diagonal(own_s[:, :n])
+    limit = lanes.speed_limit[v.lane_index]
+    target = jnp.clip(v.target_speed, 0, limit)
+    return Geometry(
+        position=position,
+        speed=jnp.concatenate([v.speed, jnp.zeros(m, f)]),
+        velocity=jnp.concatenate([v.speed[:, None] * direction, jnp.zeros((m, 2), f)]),
+        direction=jnp.concatenate([direction, obstacle_direction.astype(f)]),
+        lane_s=s,
+        lane_r=r,
+        seen_s=seen_s,
+        seen=seen,
+        lane_distance=own_s - s_self[:, None],
+        speed_ratio=jnp.maximum(v.speed, 0) / jnp.abs(not_zero(target)),
+    )
+
+
+def neighbours(g: Geometry, query: Array) -> tuple[Array, Array]:
+    """Front and rear object of every vehicle i on lane `query[..., i]`.
+
+    Objects on the lane (1 m lateral margin, with its longitudinal range), or on the
+    first matching connected segment with its offset; the front is the smallest s >= s_i
+    (the last object on ties), the rear the largest s < s_i (the first on ties).
+
+    Args:
+        g: the frame's geometry.
+        query: (..., N) int lane ids (valid).
+
+    Returns:
+        (front, rear): (..., N) int32 object ids, -1 where there is none.
+
+    Source: highway_env/road/road.py::Road.neighbour_vehicles
+    """
+    n = query.shape[-1]
+    num_objects = g.position.shape[0]
+    s_obj, matched = g.seen_s[query], g.seen[query]  # (..., N, O)
+    s_self = jnp.diagonal(g.lane_s[query][..., :n], axis1=-2, axis2=-1)  # on the main lane
+    slots = jnp.arange(n)
+    others = jnp.arange(num_objects)[None, :] != slots[:, None]
+    candidate = matched & others
+    ahead = candidate & (s_self[..., None] <= s_obj)
+    behind = candidate & (s_obj < s_self[..., None])
+    # highway-env's loop over the objects, unrolled (few objects; XLA:CPU's reductions
+    # over such a short minor axis are much slower than these elementwise updates).
+    shape = s_self.shape
+    s_front = jnp.full(shape, jnp.inf, s_obj.dtype)
+    s_rear = jnp.full(shape, -jnp.inf, s_obj.dtype)
+    front = jnp.full(shape, -1, jnp.int32)
+    rear = jnp.full(shape, -1, jnp.int32)
+    for j in range(num_objects):
+        s_j = s_obj[..., j]
+        to_front = ahead[..., j] & (s_j <= s_front)
+        to_rear = behind[..., j] & (s_j > s_rear)
+        s_front, front = jnp.where(to_front, s_j, s_front), jnp.where(to_front, j, front)
+        s_rear, rear = jnp.where(to_rear, s_j, s_rear), jnp.where(to_rear, j, rear)
+    return front.astype(jnp.int32), rear.astype(jnp.int32)
+
+
+def _interaction(ego: Array, front: Array, d: Array, params, exact: bool) -> Array:
+    """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows [speed, vx, vy, cos h,
+    sin h] (..., 5), at lane distances d (...,)."""
+    gap = desired_gap(ego[..., 0], ego[..., 1:3], ego[..., 3:5], front[..., 1:3], params.idm, exact)
+    return params.idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
+
+
+def idm_accelerations(g: Geometry, delta: Array, front: Array, rear: Array, params, exact):
+    """The IDM accelerations that the vehicles' decisions need, each vehicle i deciding
+    with its own exponent delta_i (highway-env's `self.acceleration(ego, front)`).
+
+    Args:
+        g: the frame's geometry.
+        delta: (N,) exponents.
+        front: (Q, N) front objects of each vehicle on Q lanes (-1: none).
+        rear: (R, N) rear objects on the first R <= Q of those lanes.
+
+    Returns:
+        (me_front (Q, N): i behind its front on each lane; rear_front (R, N): i's rear
+        behind i's front on that lane; rear_me (R, N): i's rear behind i), [m/s2]; 0 where
+        the ego is none or an obstacle, the free-road term where the front is none.
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
+    """
+    n = g.speed_ratio.shape[0]
+    num_objects = g.position.shape[0]
+    slots = jnp.arange(n)
+    table = jnp.concatenate([g.speed[:, None], g.velocity, g.direction], axis=-1)  # (O, 5)
+    flat_d = g.lane_distance.reshape(-1)
+    has_front, f = front >= 0, jnp.maximum(front, 0)
+    rear_vehicle, e = (rear >= 0) & (rear < n), jnp.clip(rear, 0, n - 1)
+    r_front = f[: rear.shape[0]]
+    # Free-road terms: the deciding vehicle's and its rears', all with its exponent.
+    ratios = jnp.concatenate([g.speed_ratio[None], g.speed_ratio[e]])
+    free = free_road_term(ratios, delta, params, exact)
+    free_me, free_rear = free[0], free[1:]
+    me_rows, front_rows, rear_rows = table[:n], table[f], table[e]
+    me_front = free_me - _interaction(me_rows, front_rows, flat_d[slots * num_objects + f],
+                                      params, exact)  # fmt: skip
+    me_front = jnp.where(has_front, me_front, free_me)
+    rear_front = free_rear - _interaction(
+        rear_rows, front_rows[: rear.shape[0]], flat_d[e * num_objects + r_front], params, exact
+    )
+    rear_front = jnp.where(has_front[: rear.shape[0]], rear_front, free_rear)
+    rear_me = free_rear - _interaction(rear_rows, me_rows, flat_d[e * num_objects + slots],
+                                       params, exact)  # fmt: skip
+    return (
+        me_front,
+        jnp.where(rear_vehicle, rear_front, 0.0),
+        jnp.where(rear_vehicle, rear_me, 0.0),
+    )
+
+
+def mobil(me_front, rear_front, rear_me, side: int, params) -> Array:
+    """Whether MOBIL recommends each vehicle's move to the lane of row `side` of the
+    `idm_accelerations` (row 0 is the current lane).
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil (no route)
+    """
+    m = params.mobil
+    new_following_a = rear_front[side]
+    new_following_pred_a = rear_me[side]
+    safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
+    self_pred_a = me_front[side]
+    self_a = me_front[0]
+    old_following_a = rear_me[0]
+    old_following_pred_a = rear_front[0]
+    jerk = (
+        self_pred_a
+        - self_a
+        + m.politeness
+        * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
+    )
+    return safe & ~(jerk < m.lane_change_min_acc_gain)
+
+
+def next_lane(
+    lanes: LaneTable, topo: RoadTopology, lane: Array, position: Array, exact: bool
+) -> Array:
+    """The lane to follow after `lane` (..., int), from positions (..., 2) [m]: among the
+    candidate continuations, the one closest (`distance`) to the vehicle projected on the
+    lane's centre, first on ties; `lane` itself where no road leaves its end.
+
+    Source: highway_env/road/road.py::RoadNetwork.next_lane (no route)
+    """
+    rows = lanes.take(lane)
+    s, _ = local_coordinates(rows, position, exact)
+    projected = position_at(rows, s, jnp.zeros_like(s), exact)
+    candidates = topo.next_lanes[lane]  # (..., C)
+    cand = lanes.take(jnp.maximum(candidates, 0))
+    cs, cr = local_coordinates(cand, projected[..., None, :], exact)
+    dist = jnp.where(candidates >= 0, distance(cand, cs, cr), jnp.inf)
+    best = jnp.take_along_axis(candidates, first_argmin(dist)[..., None], -1)[..., 0]
+    return jnp.where(candidates[..., 0] >= 0, best, lane).astype(jnp.int32)
+
+
+def follow_road(
+    lanes: LaneTable, topo: RoadTopology, target: Array, position: Array, exact: bool
+) -> Array:
+    """Targets switched to their continuation once past their end (..., int).
+
+    Source: highway_env/vehicle/controller.py::ControlledVehicle.follow_road
+    """
+    s, _ = local_coordinates(lanes.take(target), position, exact)
+    past = after_end(lanes.take(target), s)
+    return jnp.where(past, next_lane(lanes, topo, target, position, exact), target)
+
+
+def apply_meta_action(
+    v: Vehicles, controlled, action: Array, params, config, lanes: LaneTable,
+    topo: RoadTopology, exact: bool,
+) -> Vehicles:  # fmt: skip
+    """The controlled vehicles' targets after their meta-actions: `follow_road`, then
+    FASTER/SLOWER on the speed grid, LANE_LEFT/RIGHT to the side lane of the target lane
+    (clipped to its road) where it is reachable.
+
+    Source: highway_env/vehicle/controller.py::MDPVehicle.act, ControlledVehicle.act
+    """
+    meta = meta_actions(action, config)
+    v = speed_targets(v, controlled, meta, params, config)
+    position = v.position[controlled]
+    target = follow_road(lanes, topo, v.target_lane_index[controlled], position, exact)
+    left, right = topo.left[target], topo.right[target]
+    side = jnp.where(meta == LANE_RIGHT, right, jnp.where(meta == LANE_LEFT, left, -1))
+    candidate = jnp.where(side >= 0, side, target)
+    rows = lanes.take(candidate)
+    s, r = local_coordinates(rows, position, exact)
+    change = ((meta == LANE_LEFT) | (meta == LANE_RIGHT)) & is_reachable_from(rows, s, r)
+    target = jnp.where(change, candidate, target)
+    return v.replace(target_lane_index=v.target_lane_index.at[controlled].set(target))
+
+
+def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array:
+    """Final targets of vehicles mid-change on their road, resolved in list order: vehicle
+    i returns to its lane if another vehicle j, not on i's target lane, targets it too
+    (with its new target if j < i has acted, its old one otherwise) at 0 < d < d*(i, j).
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.change_lane_policy
+    """
+    n = v.speed.shape[0]
+    slots = jnp.arange(n)
+    rank = jnp.cumsum(check.astype(jnp.int32)) - 1
+    gap = desired_gap(
+        g.speed[:n, None], g.velocity[:n, None], g.direction[:n, None], g.velocity[None, :n],
+        params.idm, exact,
+    )  # fmt: skip
+    d = g.lane_distance[:, :n]
+    near = (slots[None, :] != slots[:, None]) & (d > 0) & (d < gap)  # (i, j)
+
+    def body(k, target):
+        i = jnp.argmax(check & (rank == k))
+        seen = jnp.where(slots < i, target, old_target)
+        hit = jnp.any(near[i] & (v.lane_index != target[i]) & (seen == target[i]))
+        return target.at[i].set(jnp.where(hit, v.lane_index[i], target[i]))
+
+    return jax.lax.fori_loop(0, jnp.sum(check.astype(jnp.int32)), body, target)
+
+
+def act(
+    v: Vehicles, obstacles: Obstacles, params, lanes: LaneTable, topo: RoadTopology,
+    direction: Array, exact: bool,
+) -> tuple[Vehicles, Array, Array]:  # fmt: skip
+    """Every vehicle's `act()` of one frame, in `road.vehicles` order.
+
+    Controlled vehicles follow the road; IDM vehicles (not crashed) follow the road, then
+    either resolve their ongoing lane change or, when their timer fires, try the left then
+    the right lane with MOBIL; then IDM on the current lane (and the target lane while
+    changing).
+
+    Returns:
+        (vehicles with new targets and timers, tan of the steering angle (N,),
+        acceleration (N,) [m/s2]).
+    """
+    n = v.speed.shape[0]
+    slots = jnp.arange(n, dtype=jnp.int32)
+    g = geometry(v, obstacles, lanes, topo, direction, exact)
+    acting = ~v.is_controlled & ~v.crashed
+    follows = v.is_controlled | acting
+    old_target = v.target_lane_index
+    target = jnp.where(
+        follows, follow_road(lanes, topo, old_target, v.position, exact), old_target
+    )
+    lane = v.lane_index
+    mid_change = acting & (lane != target)
+    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
+    timer = jnp.where(fire, 0.0, v.timer)
+
+    left, right = topo.left[lane], topo.right[lane]
+    query = jnp.stack([lane, jnp.maximum(left, 0), jnp.maximum(right, 0), target])
+    front, rear = neighbours(g, query)  # (4, N)
+    me_front, rear_front, rear_me = idm_accelerations(g, v.delta, front, rear[:3], params, exact)
+    for side, candidate in ((1, left), (2, right)):
+        c = jnp.maximum(candidate, 0)
+        s, r = g.lane_s[c, slots], g.lane_r[c, slots]
+        reachable = ~lanes.forbidden[c] & (jnp.abs(r) <= 2 * lanes.width[c])
+        reachable = reachable & (s >= 0) & (s < lanes.length[c] + VEHICLE_LENGTH_MARGIN)
+        change = fire & (candidate >= 0) & reachable & ~(jnp.abs(v.speed) < 1)
+        change = change & mobil(me_front, rear_front, rear_me, side, params)
+        target = jnp.where(change, candidate, target)
+
+    check = mid_change & (topo.road[lane] == topo.road[target])
+    target = _abort_lane_changes(g, v, old_target, target, check, params, exact)
+
+    rows = lanes.take(target)
+    s, r = g.lane_s[target, slots], g.lane_r[target, slots]
+    future = heading_at(rows, s + v.speed * TAU_PURSUIT, exact)
+    tan_steering = tangent_of_slip(slip_sine(r, future, v.heading, v.speed, exact), exact)
+
+    which = jnp.where(target == lane, 0, jnp.where(target == left, 1,
+                      jnp.where(target == right, 2, 3)))  # fmt: skip
+    acc = me_front[0]
+    acc_target = jnp.take_along_axis(me_front, which[None], axis=0)[0]
+    acc = jnp.where(lane != target, jnp.minimum(acc, acc_target), acc)
+    acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
+    acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), acc)
+    new = v.replace(target_lane_index=target.astype(jnp.int32), timer=timer)
+    return new, tan_steering, acc

@@ -1,0 +1,25 @@
+"""Scenarios: one module per highway-env environment family, looked up by env id.
+
+Each scenario names its ids with their default configs (`ids`), validates its own keys
+(`validate`) and builds its env (`build`): the highway on the straight-road fast path
+(`HighwayEnv`), the others on the generic road-network env (`NetworkEnv`) with the hooks
+of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `terminated`).
+"""
+
+from jaxhighway.scenarios.highway import HIGHWAY
+from jaxhighway.scenarios.merge import MERGE
+
+SCENARIOS = (HIGHWAY, MERGE)
+ENV_IDS = tuple(env_id for scenario in SCENARIOS for env_id in scenario.ids)
+
+
+def scenario_of(env_id: str):
+    """The scenario that registers `env_id`.
+
+    Raises:
+        ValueError: unknown id (the message lists the known ones).
+    """
+    for scenario in SCENARIOS:
+        if env_id in scenario.ids:
+            return scenario
+    raise ValueError(f"unknown env id {env_id!r}; allowed: {list(ENV_IDS)}")
