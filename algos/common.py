@@ -30,7 +30,7 @@ def env_config(config: Any) -> dict[str, Any]:
     """The highway-env config dict of an algorithm config (always multi-agent: obs and
     action have an agent axis, of size 1 with one controlled vehicle)."""
     cfg: dict[str, Any] = {
-        **jaxhighway.multi_agent_config(config.num_agents, config.num_vehicles),
+        **jaxhighway.multi_agent_config(config.num_agents, vehicles_count(config)),
         "multi_agent_termination": config.multi_agent_termination,
     }
     if config.lanes_count is not None:
@@ -38,6 +38,19 @@ def env_config(config: Any) -> dict[str, Any]:
     if config.duration is not None:
         cfg["duration"] = config.duration
     return cfg
+
+
+def vehicles_count(config: Any) -> int | None:
+    """The traffic count to configure: the config's, 10 by default where the scenario
+    has the key (the 3 + 10 highway setup), None where it has not (merge-v0)."""
+    from jaxhighway.scenarios import scenario_of
+
+    env_id = config.resolved_env_id
+    if "vehicles_count" not in scenario_of(env_id).default_config(env_id):
+        if config.num_vehicles is not None:
+            raise ValueError(f"{env_id} has no vehicles_count (its traffic is fixed)")
+        return None
+    return 10 if config.num_vehicles is None else config.num_vehicles
 
 
 def make_env(config: Any) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:

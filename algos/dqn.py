@@ -48,7 +48,7 @@ NAME = "dqn"
 class Config(RunConfig):
     """DQN on highway-fast-v0 (single agent), or IDQN on the multi-agent highway."""
 
-    env_id: Literal["highway-v0", "highway-fast-v0"] | None = None
+    env_id: Literal["highway-v0", "highway-fast-v0", "merge-v0", "merge-v1"] | None = None
     """jaxhighway env id (None: highway-fast-v0, or highway-v0 with --multi-agent)."""
     multi_agent: bool = False
     """IDQN on the 3-controlled-vehicle setup (3 among 10 IDM vehicles, as train_ippo.py)."""
@@ -109,7 +109,9 @@ class Config(RunConfig):
     def num_vehicles(self) -> int:
         if self.vehicles_count is not None:
             return self.vehicles_count
-        return 10 if self.multi_agent else resolve_config(self.resolved_env_id)["vehicles_count"]
+        if self.multi_agent:
+            return None  # 10 on the highway (`common.vehicles_count`)
+        return resolve_config(self.resolved_env_id).get("vehicles_count")
 
 
 class QNetwork(nn.Module):

@@ -75,7 +75,7 @@ def make_evaluate(
     env, env_params = algo_of(config).make_env(config)
     act = make_policy(config)
     num_agents = env.num_agents
-    max_steps = int(np.ceil(float(env_params.duration) * env.env_config.policy_frequency))
+    max_steps = env.episode_step_bound(env_params)
 
     def evaluate(network_params, key, policy_id):
         key_reset, key_act = jax.random.split(key)

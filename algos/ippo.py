@@ -45,12 +45,13 @@ NAME = "ippo"
 class Config(RunConfig):
     """IPPO on multi-agent highway: K controlled vehicles share one policy."""
 
-    env_id: Literal["highway-v0", "highway-fast-v0"] = "highway-v0"
+    env_id: Literal["highway-v0", "highway-fast-v0", "merge-v0", "merge-v1"] = "highway-v0"
     """jaxhighway env id (mirrors highway-env)."""
     controlled_vehicles: int = 3
     """Number of controlled vehicles (agents), all driven by the shared policy."""
-    vehicles_count: int = 10
-    """Number of uncontrolled IDM/MOBIL traffic vehicles."""
+    vehicles_count: int | None = None
+    """Number of uncontrolled IDM/MOBIL traffic vehicles (None: 10 on the highway; merge
+    has its fixed traffic)."""
 
     # PPO
     num_envs: int = 1024

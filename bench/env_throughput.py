@@ -11,15 +11,25 @@ multi-agent setup that step moves all 3 controlled vehicles, the same as one
 ``env.step`` call in highway-env.
 
 In the same run it measures the peers (see ``bench/peers.py``): highway-env
-1.12.1, with a few dozen ``env.step`` calls per setup, and EnvPool's C++ highway
-port with 1024 envs and 2 threads. It then prints the jaxhighway/highway-env and
-jaxhighway/EnvPool ratios at 1024 envs. The targets for highway-v0 are at least
+1.12.1, with a few dozen ``env.step`` calls per setup (random actions, resets
+included), and EnvPool's C++ highway port with 1024 envs and 2 threads, twice
+where it has the task: the EnvPool in the project venv (1.2.5: Highway-v0 and
+HighwayFast-v0 only) in this process, and the EnvPool 1.2.7 of the side venv
+``bench/.venv-envpool127`` (Python 3.12; it also has Merge-v0, Roundabout-v0,
+Exit-v0, ...) as a subprocess running ``bench/envpool_side.py``. It then prints
+the jaxhighway/peer ratios at 1024 envs. The targets for highway-v0 are at least
 1000x highway-env and at least 2x EnvPool.
+
+The setups are the rows of ``ENV_CASES``; without ``--cases`` the three highway
+ones run (highway-v0, highway-fast-v0, multi-agent), ``--cases merge-v0`` (or
+merge-v1) picks the road-network merge.
 
     python bench/env_throughput.py                      # full run, < ~10 min on 2 CPU cores
     python bench/env_throughput.py --out bench/results/env_throughput
     python bench/env_throughput.py --num-envs 1 64 --steps 5 --repeats 1 --skip-peers
-    python bench/env_throughput.py --envs highway-v0 --num-envs 1024
+    python bench/env_throughput.py --cases highway-v0 --num-envs 1024
+    python bench/env_throughput.py --cases merge-v0 --num-envs 1 64 1024 4096 \
+        --out bench/results/env_throughput_merge
 """
 
 from __future__ import annotations
@@ -50,52 +60,103 @@ from throughput_report import hardware_info, hardware_line, load_avg, tables  # 
 
 import jaxhighway  # noqa: E402
 
-# Benchmarked setups: name -> jaxhighway/highway-env id, config, EnvPool task
-# (None: EnvPool has no port of it), highway-env peer steps per repeat.
+# Default scan length T per num_envs when a case gives none (highway-v0's, the slowest
+# case so far, so that a new case's runs are short rather than long).
+_FALLBACK_STEPS = {1: 1000, 64: 96, 1024: 6, 4096: 2}
+
+
+def _case(
+    env_id: str,
+    *,
+    label: str | None = None,
+    config: dict[str, Any] | None = None,
+    envpool_task: str | None = None,
+    envpool_side_task: str | None = None,
+    highway_env_steps: int = 30,
+    steps: dict[int, int] | None = None,
+    default: bool = False,
+) -> dict[str, Any]:
+    """One benchmarked setup.
+
+    Args:
+        env_id: jaxhighway and highway-env id (``jaxhighway.make`` / ``gym.make``).
+        label: name in the tables (default: ``env_id``).
+        config: highway-env config overrides for both, ``None`` for the defaults.
+        envpool_task: EnvPool task id for the EnvPool in the project venv (1.2.5),
+            ``None``: not measured there.
+        envpool_side_task: EnvPool task id for the EnvPool in the side venv
+            (``--envpool-side-python``, 1.2.7), ``None``: not measured there.
+        highway_env_steps: highway-env ``env.step`` calls per repeat.
+        steps: default scan length T per num_envs (see ``default_steps``).
+        default: measured when ``--cases`` is not given.
+    """
+    return {
+        "env_id": env_id,
+        "label": label or env_id,
+        "config": config,
+        "envpool_task": envpool_task,
+        "envpool_side_task": envpool_side_task,
+        "highway_env_steps": highway_env_steps,
+        "steps": dict(steps or _FALLBACK_STEPS),
+        "default": default,
+    }
+
+
+# Benchmarked setups: name -> _case(...). A new jaxhighway scenario is one line here, e.g.
+#   "roundabout-v0": _case("roundabout-v0", envpool_side_task="Roundabout-v0"),
+#   "exit-v0": _case("exit-v0", envpool_side_task="Exit-v0"),
+# (then tune highway_env_steps and steps as for merge-v0 below).
+#
+# Default scan length T (``steps``) per num_envs. A timed run is num_envs * T env-steps.
+# The values aim at about 2-4 s per timed run on the 2-core dev CPU when it is quiet.
+# The highway ones come from probe rates measured there under heavy load (env-steps/s at
+# num_envs = 1 / 64 / 1024 / 4096): highway-v0 ~390 / 1.4k / 2.0k / 0.7k,
+# highway-fast-v0 ~2.8k / 8.6k / 12k / 3.8k and multi-agent ~2.1k / 4.6k / 5.6k / 2.2k.
+# merge-v0's come from single short runs under heavy load (load average 2.3-2.8):
+# ~1.5k / 3.2k / 5.2k / - (4096 not probed; T as for a rate like 1024's). highway-env
+# merge-v0 ran at ~30-40 env.step/s there. A num_envs that is not in a case's table gets
+# T = round(steps[1024] * 1024 / num_envs), clipped to [2, steps[1]] (``default_steps``).
+# Override all of them with --steps.
+MERGE_TUNING = {"highway_env_steps": 100, "steps": {1: 4000, 64: 128, 1024: 16, 4096: 4}}
 ENV_CASES: dict[str, dict[str, Any]] = {
-    "highway-v0": {
-        "env_id": "highway-v0",
-        "config": None,
-        "envpool_task": "Highway-v0",
-        "highway_env_steps": 30,
-    },
-    "highway-fast-v0": {
-        "env_id": "highway-fast-v0",
-        "config": None,
-        "envpool_task": "HighwayFast-v0",
-        "highway_env_steps": 150,
-    },
-    "multi-agent": {
-        "env_id": "highway-v0",
-        "config": MULTI_AGENT_CONFIG,
-        "envpool_task": None,
-        "highway_env_steps": 30,
-    },
+    "highway-v0": _case(
+        "highway-v0",
+        envpool_task="Highway-v0",
+        envpool_side_task="Highway-v0",
+        highway_env_steps=30,
+        steps={1: 1000, 64: 96, 1024: 6, 4096: 2},
+        default=True,
+    ),
+    "highway-fast-v0": _case(
+        "highway-fast-v0",
+        envpool_task="HighwayFast-v0",
+        envpool_side_task="HighwayFast-v0",
+        highway_env_steps=150,
+        steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
+        default=True,
+    ),
+    "multi-agent": _case(
+        "highway-v0",
+        label="highway-v0 multi-agent (3 controlled, 10 vehicles)",
+        config=MULTI_AGENT_CONFIG,
+        highway_env_steps=30,
+        steps={1: 4000, 64: 256, 1024: 16, 4096: 3},
+        default=True,
+    ),
+    "merge-v0": _case("merge-v0", envpool_side_task="Merge-v0", **MERGE_TUNING),
+    "merge-v1": _case("merge-v1", envpool_side_task="Merge-v1", **MERGE_TUNING),
 }
-CASE_LABELS = {
-    "highway-v0": "highway-v0",
-    "highway-fast-v0": "highway-fast-v0",
-    "multi-agent": "highway-v0 multi-agent (3 controlled, 10 vehicles)",
-}
+CASE_LABELS = {name: spec["label"] for name, spec in ENV_CASES.items()}
+DEFAULT_CASES = [name for name, spec in ENV_CASES.items() if spec["default"]]
 DEFAULT_NUM_ENVS = (1, 64, 1024, 4096)
 RATIO_NUM_ENVS = 1024
 TARGETS = {"highway_env": 1000.0, "envpool": 2.0}  # highway-v0 at 1024 envs
-
-# Default scan length T per setup and num_envs. A timed run is num_envs * T
-# env-steps. The values aim at about 2-4 s per timed run on the 2-core dev CPU
-# when it is quiet. They come from probe rates measured there under heavy load
-# (env-steps/s at num_envs = 1 / 64 / 1024 / 4096): highway-v0 ~390 / 1.4k /
-# 2.0k / 0.7k, highway-fast-v0 ~2.8k / 8.6k / 12k / 3.8k and multi-agent
-# ~2.1k / 4.6k / 5.6k / 2.2k. A num_envs that is not in the table gets
-# T = round(DEFAULT_STEPS[case][1024] * 1024 / num_envs), clipped to
-# [2, DEFAULT_STEPS[case][1]].
-# Override all of them with --steps.
-DEFAULT_STEPS: dict[str, dict[int, int]] = {
-    "highway-v0": {1: 1000, 64: 96, 1024: 6, 4096: 2},
-    "highway-fast-v0": {1: 5000, 64: 512, 1024: 32, 4096: 6},
-    "multi-agent": {1: 4000, 64: 256, 1024: 16, 4096: 3},
-}
+DEFAULT_STEPS: dict[str, dict[int, int]] = {name: spec["steps"] for name, spec in ENV_CASES.items()}
 _MIN_STEPS = 2
+
+# The side venv with another EnvPool release (see bench/envpool_side.py).
+ENVPOOL_SIDE_PYTHON = _BENCH_DIR / ".venv-envpool127" / "bin" / "python"
+ENVPOOL_SIDE_SCRIPT = _BENCH_DIR / "envpool_side.py"
 
 
 def default_steps(case: str, num_envs: int) -> int:
@@ -274,8 +335,54 @@ def bench_jaxhighway(
 # ------------------------------------------------------------------------ peers
 
 
-def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
-    """highway-env for every selected setup, EnvPool where it has a port."""
+def envpool_side_steps_per_sec(
+    python: str,
+    task: str,
+    num_envs: int,
+    num_threads: int,
+    num_steps: int,
+    seed: int,
+    repeats: int,
+) -> dict[str, Any]:
+    """``bench/envpool_side.py`` run by ``python`` (the side venv's EnvPool): its JSON.
+
+    Raises:
+        RuntimeError: the script failed (its stderr's tail in the message).
+    """
+    import subprocess
+
+    cmd = [
+        str(python), str(ENVPOOL_SIDE_SCRIPT), "--task", task, "--num-envs", str(num_envs),
+        "--threads", str(num_threads), "--steps", str(num_steps), "--seed", str(seed),
+        "--repeats", str(repeats),
+    ]  # fmt: skip
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    lines = proc.stdout.strip().splitlines()
+    if proc.returncode != 0 or not lines:
+        tail = " | ".join(proc.stderr.strip().splitlines()[-3:])
+        raise RuntimeError(f"{' '.join(cmd)} exited with {proc.returncode}: {tail}")
+    return json.loads(lines[-1])
+
+
+def _envpool_side_version(python: str) -> str | None:
+    """The EnvPool version of the side venv, ``None`` when it has none."""
+    import subprocess
+
+    if not Path(python).exists():
+        return None
+    proc = subprocess.run(
+        [str(python), "-c", "import envpool; print(envpool.__version__)"],
+        capture_output=True,
+        text=True,
+    )
+    if proc.returncode != 0:
+        return None
+    return proc.stdout.strip() or None
+
+
+def bench_peers(cases: list[str], args, log, side_version: str | None) -> list[dict[str, Any]]:
+    """highway-env for every selected setup; EnvPool (project venv, side venv) where it has
+    a port. ``side_version``: the side venv's EnvPool version (``None``: none there)."""
     peers = []
     for case in cases:
         spec = ENV_CASES[case]
@@ -290,11 +397,11 @@ def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
             f"({time.perf_counter() - t0:.1f} s)"
         )
         peers.append({"simulator": "highway-env", "env": case, "setup": "1 env", **result})
+    setup = f"{args.envpool_num_envs} envs, {args.envpool_threads} threads"
     for case in cases:
         task = ENV_CASES[case]["envpool_task"]
         if task is None:
             continue
-        setup = f"{args.envpool_num_envs} envs, {args.envpool_threads} threads"
         if not envpool_available():
             log(f"  envpool {task}: not installed (pip install envpool)")
             peers.append(
@@ -322,6 +429,41 @@ def bench_peers(cases: list[str], args, log) -> list[dict[str, Any]]:
             f"({time.perf_counter() - t0:.1f} s)"
         )
         peers.append({"simulator": "envpool", "env": case, "task": task, "setup": setup, **result})
+    python = args.envpool_side_python  # '': skip the side venv's EnvPool
+    side_cases = [c for c in cases if python and ENV_CASES[c]["envpool_side_task"] is not None]
+    for case in side_cases:
+        task = ENV_CASES[case]["envpool_side_task"]
+        row = {"simulator": "envpool-side", "env": case, "task": task, "setup": setup}
+        if side_version is None:
+            reason = f"no envpool in {python}"
+            log(f"  envpool (side venv) {task}: {reason} (see bench/envpool_side.py)")
+            peers.append({**row, "env_steps_per_s": None, "error": reason})
+            continue
+        log(
+            f"  envpool {side_version} (side venv) {task} ({setup}): "
+            f"{args.envpool_steps} batched steps x {args.repeats}"
+        )
+        t0 = time.perf_counter()
+        try:
+            result = envpool_side_steps_per_sec(
+                python,
+                task,
+                args.envpool_num_envs,
+                args.envpool_threads,
+                args.envpool_steps,
+                args.seed,
+                args.repeats,
+            )
+        except RuntimeError as err:
+            log(f"    -> failed: {err}")
+            peers.append({**row, "env_steps_per_s": None, "error": str(err)})
+            continue
+        log(
+            f"    -> {result['env_steps_per_s']:,.1f} env-steps/s, "
+            f"{result['episodes_finished']} episodes finished "
+            f"({time.perf_counter() - t0:.1f} s with start-up)"
+        )
+        peers.append({**row, **result, "python_executable": str(python)})
     return peers
 
 
@@ -342,6 +484,7 @@ def compute_ratios(results, peers) -> list[dict[str, Any]]:
                     "env": r["env"],
                     "num_envs": r["num_envs"],
                     "peer": p["simulator"],
+                    "peer_version": p.get("envpool_version"),
                     "peer_setup": p["setup"],
                     "jaxhighway_env_steps_per_s": r["env_steps_per_s"],
                     "peer_env_steps_per_s": p["env_steps_per_s"],
@@ -364,6 +507,16 @@ def _out_paths(out: str) -> tuple[Path, Path]:
 
 
 # ------------------------------------------------------------------------- main
+
+
+def _repo_relative(path: str) -> str | None:
+    """``path`` relative to the repo root where it lies in it (``None`` for '')."""
+    if not path:
+        return None
+    try:
+        return str(Path(path).absolute().relative_to(_BENCH_DIR.parent))
+    except ValueError:
+        return path
 
 
 def _cpu_only() -> bool:
@@ -406,11 +559,13 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--warmup", type=int, default=1, help="untimed runs after compiling, before the timed runs"
     )
     parser.add_argument(
+        "--cases",
         "--envs",
+        dest="envs",
         nargs="+",
         choices=list(ENV_CASES),
-        default=list(ENV_CASES),
-        help="subset of setups",
+        default=list(DEFAULT_CASES),
+        help="setups to measure (ENV_CASES)",
     )
     parser.add_argument(
         "--skip-peers", action="store_true", help="do not measure highway-env and EnvPool"
@@ -419,13 +574,22 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--highway-env-steps",
         type=int,
         default=None,
-        help="env.step calls per repeat for highway-env (default: 30 for "
-        "highway-v0 and multi-agent, 150 for highway-fast-v0)",
+        help="env.step calls per repeat for highway-env (default: per setup, ENV_CASES: 30 "
+        "for highway-v0 and multi-agent, 150 for highway-fast-v0, 100 for merge-v0/v1)",
     )
     parser.add_argument("--envpool-num-envs", type=int, default=1024)
     parser.add_argument("--envpool-threads", type=int, default=2)
     parser.add_argument(
-        "--envpool-steps", type=int, default=50, help="batched step calls per repeat for EnvPool"
+        "--envpool-steps",
+        type=int,
+        default=50,
+        help="batched step calls per repeat for EnvPool (both venvs)",
+    )
+    parser.add_argument(
+        "--envpool-side-python",
+        default=str(ENVPOOL_SIDE_PYTHON),
+        help="python of the side venv whose EnvPool runs bench/envpool_side.py for the "
+        "setups with an envpool_side_task; '' to skip it",
     )
     parser.add_argument(
         "--cpu-devices",
@@ -512,9 +676,12 @@ def main(argv=None) -> dict[str, Any]:
         del batch
 
     peers = []
+    side = {"python": _repo_relative(args.envpool_side_python), "envpool_version": None}
     if not args.skip_peers:
         log("peers:")
-        peers = bench_peers(args.envs, args, log)
+        if side["python"] and any(ENV_CASES[c]["envpool_side_task"] for c in args.envs):
+            side["envpool_version"] = _envpool_side_version(args.envpool_side_python)
+        peers = bench_peers(args.envs, args, log, side["envpool_version"])
     ratios = compute_ratios(results, peers)
 
     hw["load_avg_end"] = load_avg()
@@ -524,6 +691,7 @@ def main(argv=None) -> dict[str, Any]:
         "jaxhighway": results,
         "reset_compile_and_run_s": reset_s,
         "peers": peers,
+        "envpool_side": side,
         "ratios": ratios,
         "total_wall_s": time.perf_counter() - t_start,
     }

@@ -68,6 +68,20 @@ def _fmt_rate(x: float | None) -> str:
     return "n/a" if x is None else f"{x:,.1f}"
 
 
+def peer_name(simulator: str, version: str | None) -> str:
+    """``highway-env``, ``envpool 1.2.5`` (project venv), ``envpool 1.2.7 (side venv)``."""
+    if simulator == "highway-env":
+        return simulator
+    name = "envpool" if version is None else f"envpool {version}"
+    return f"{name} (side venv)" if simulator == "envpool-side" else name
+
+
+def _side_line(side: dict[str, Any] | None) -> str:
+    if not side or not side.get("envpool_version"):
+        return ""
+    return f"; envpool {side['envpool_version']} in the side venv `{side['python']}`"
+
+
 def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: int) -> str:
     """The results as Markdown tables (also readable as plain text)."""
     hw = report["hardware"]
@@ -79,7 +93,8 @@ def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: 
         f"- jax {hw['jax_version']} (jaxlib {hw['versions'].get('jaxlib')}), backend "
         f"`{hw['jax_backend']}`, devices {', '.join(hw['jax_devices'])}",
         f"- highway-env {hw['versions'].get('highway_env')}, envpool "
-        f"{hw['versions'].get('envpool')}, python {hw['versions']['python']}",
+        f"{hw['versions'].get('envpool')} (project venv), python {hw['versions']['python']}"
+        + _side_line(report.get("envpool_side")),
         f"- load average at start {hw['load_avg_start']}, at end {hw.get('load_avg_end')}",
         f"- median of {report['args']['repeats']} timed runs; random actions, auto-reset "
         f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, split across "
@@ -110,11 +125,11 @@ def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: 
             "|---|---|---|---:|---:|---:|",
         ]
         for p in report["peers"]:
-            name = p["simulator"] + (f" {p['task']}" if "task" in p else "")
+            name = peer_name(p["simulator"], p.get("envpool_version"))
+            name += f" {p['task']}" if "task" in p else ""
             if p["env_steps_per_s"] is None:
-                lines.append(
-                    f"| {name} | {case_labels[p['env']]} | {p['setup']} | not installed | | |"
-                )
+                why = "failed" if "exited with" in p.get("error", "") else "not installed"
+                lines.append(f"| {name} | {case_labels[p['env']]} | {p['setup']} | {why} | | |")
                 continue
             lines.append(
                 f"| {name} | {case_labels[p['env']]} | {p['setup']} "
@@ -133,7 +148,8 @@ def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: 
             target = "" if q["target"] is None else f">= {q['target']:g}x"
             met = {None: "", True: "yes", False: "**no**"}[q["meets_target"]]
             lines.append(
-                f"| {case_labels[q['env']]} | jaxhighway / {q['peer']} ({q['peer_setup']}) "
+                f"| {case_labels[q['env']]} | jaxhighway / "
+                f"{peer_name(q['peer'], q.get('peer_version'))} ({q['peer_setup']}) "
                 f"| {_fmt_rate(q['jaxhighway_env_steps_per_s'])} "
                 f"| {_fmt_rate(q['peer_env_steps_per_s'])} | {q['ratio']:,.1f}x "
                 f"| {target} | {met} |"

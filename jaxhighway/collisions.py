@@ -303,3 +303,40 @@ def handle_listed_collisions(
     tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
     inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
     return _apply_outcome(v, _pair_outcome(n, i, j, inter & tested, will & tested, trans))
+
+
+@jax.named_scope("collisions.handle_all_pairs")
+def handle_all_pairs(
+    vehicles: Vehicles, dt: float, exact: bool = False, direction: Array | None = None
+) -> Vehicles:
+    """`handle_collisions` for the few vehicles of a road-network scenario: every pair
+    (i < j) is pre-checked and SAT-tested at once, and the outcome is applied in
+    highway-env's loop order, unrolled (each vehicle's impact is that of its last
+    will-intersect pair), without the scatters that XLA:CPU runs slowly under vmap.
+
+    Source: highway_env/road/road.py::Road.step, vehicle/objects.py::
+    RoadObject.handle_collisions
+    """
+    v = vehicles
+    n = v.speed.shape[0]
+    pairs = listed_pairs(n, tuple(range(n)))
+    if len(pairs[0]) == 0:
+        return v
+    direction = v.direction if direction is None else direction
+    i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
+    delta = v.position[j] - v.position[i]
+    dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
+    tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
+    inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
+    inter, will = inter & tested, will & tested
+    crashed = [v.crashed[k] for k in range(n)]
+    impact = [v.impact[k] for k in range(n)]
+    has_impact = [v.has_impact[k] for k in range(n)]
+    for p, (a, b) in enumerate(zip(pairs[0], pairs[1], strict=True)):
+        crashed[a], crashed[b] = crashed[a] | inter[p], crashed[b] | inter[p]
+        impact[a] = jnp.where(will[p], trans[p] / 2, impact[a])
+        impact[b] = jnp.where(will[p], -trans[p] / 2, impact[b])
+        has_impact[a], has_impact[b] = has_impact[a] | will[p], has_impact[b] | will[p]
+    return v.replace(
+        crashed=jnp.stack(crashed), impact=jnp.stack(impact), has_impact=jnp.stack(has_impact)
+    )

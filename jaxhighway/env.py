@@ -95,6 +95,15 @@ class Env:
     def action_shape(self) -> tuple[int, ...]:
         return (self.num_agents,) if self.env_config.multi_agent_action else ()
 
+    def episode_step_bound(self, params) -> int:
+        """Env steps after which an episode has surely ended (host int, for fixed-length
+        evaluation rollouts): the time limit's steps, or the scenario's cap where
+        highway-env has no time limit (merge-v0: 200, as EnvPool's)."""
+        duration = float(np.max(np.asarray(params.duration)))
+        if np.isfinite(duration):
+            return int(np.ceil(duration * self.env_config.policy_frequency))
+        return int(params.episode_step_cap)
+
     def step_env(
         self, key: Array, state: EnvState, action: Array, params: EnvParams
     ) -> tuple[Array, EnvState, Array, Array, Array, dict[str, Any]]:

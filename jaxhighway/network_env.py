@@ -14,7 +14,7 @@ from flax import struct
 from jax import Array
 
 from jaxhighway.actions import action_ids
-from jaxhighway.collisions import handle_listed_collisions, listed_pairs
+from jaxhighway.collisions import handle_all_pairs
 from jaxhighway.constants import DIAGONAL, LENGTH, PERCEPTION_DISTANCE
 from jaxhighway.env import Env, _raise_if_bad_action
 from jaxhighway.kinematics import heading_direction, step_kinematics
@@ -28,8 +28,16 @@ from jaxhighway.network_traffic import (
 )
 from jaxhighway.numerics import dot2
 from jaxhighway.observations import kinematics_rows
-from jaxhighway.params import VECTOR_FIELDS, EnvConfig, IDMParams, MOBILParams, _checked_replace
-from jaxhighway.sat import polygons_intersecting, rect_corners
+from jaxhighway.params import (
+    VECTOR_FIELDS,
+    EnvConfig,
+    IDMParams,
+    MOBILParams,
+    _checked_replace,
+    steps_until,
+    time_after,
+)
+from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -53,6 +61,8 @@ class NetworkParams:
         idm, mobil: traffic behaviour constants.
         spawn: the scenario's spawn parameters {name: array}.
         policy_frequency: [Hz], static.
+        episode_step_cap: static bound on an episode's steps where there is no time
+            limit (for fixed-length rollouts and gymnax's `max_steps_in_episode`).
     """
 
     lanes: LaneTable
@@ -66,6 +76,19 @@ class NetworkParams:
     mobil: MOBILParams
     spawn: dict[str, Array]
     policy_frequency: float = struct.field(pytree_node=False, default=1)
+    episode_step_cap: int = struct.field(pytree_node=False, default=200)
+
+    @property
+    def max_steps_in_episode(self) -> Array:
+        """Env steps until the time limit (int32, gymnax's name; see `EnvParams`), or
+        `episode_step_cap` where there is none (duration inf)."""
+        finite = jnp.isfinite(self.duration)
+        steps = steps_until(jnp.where(finite, self.duration, 0), self.policy_frequency)
+        return jnp.where(finite, steps, self.episode_step_cap)
+
+    def time_after(self, steps: Array) -> Array:
+        """Time [s] after `steps` env steps, accumulated as the env accumulates it."""
+        return time_after(steps, self.duration.dtype, self.policy_frequency)
 
 
 NetworkParams.replace = _checked_replace
@@ -101,24 +124,29 @@ def handle_obstacle_collisions(
     dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
     tested = ~(dist > (DIAGONAL + OBSTACLE_DIAGONAL) / 2 + v.speed[:, None] * dt)
     n = v.speed.shape[0]
-    corners = jnp.broadcast_to(rect_corners(v.position, v.heading, exact)[:, None], (n, m, 4, 2))
-    obstacle_corners = rect_corners(
-        position, obstacles.heading.astype(f), exact, OBSTACLE_SIZE, OBSTACLE_SIZE
-    )
-    obstacle_corners = jnp.broadcast_to(obstacle_corners[None], (n, m, 4, 2))
     displacement = jnp.broadcast_to((v.speed[:, None] * direction * dt)[:, None], (n, m, 2))
-    inter, will, trans = polygons_intersecting(
-        corners, obstacle_corners, displacement, jnp.zeros_like(displacement), exact
-    )
+    heading = obstacles.heading.astype(f)
+    if exact:
+        corners = jnp.broadcast_to(rect_corners(v.position, v.heading, exact)[:, None],
+                                   (n, m, 4, 2))  # fmt: skip
+        obstacle_corners = rect_corners(position, heading, exact, OBSTACLE_SIZE, OBSTACLE_SIZE)
+        obstacle_corners = jnp.broadcast_to(obstacle_corners[None], (n, m, 4, 2))
+        inter, will, trans = polygons_intersecting(
+            corners, obstacle_corners, displacement, jnp.zeros_like(displacement), exact
+        )
+    else:
+        obstacle_direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], -1)
+        inter, will, trans = rectangles_intersecting(
+            v.position[:, None], direction[:, None], position[None], obstacle_direction[None],
+            displacement, jnp.zeros_like(displacement), (OBSTACLE_SIZE, OBSTACLE_SIZE),
+        )  # fmt: skip
     inter, will = inter & tested, will & tested
-    last = jnp.max(jnp.where(will, jnp.arange(m), -1), axis=1)  # the last obstacle wins
-    impact = trans[jnp.arange(n), jnp.maximum(last, 0)]
-    hit = last >= 0
-    return v.replace(
-        crashed=v.crashed | jnp.any(inter, axis=1),
-        impact=jnp.where(hit[:, None], impact, v.impact),
-        has_impact=v.has_impact | hit,
-    )
+    crashed, impact, has_impact = v.crashed, v.impact, v.has_impact
+    for k in range(m):  # in road.objects order: the last obstacle's impact wins
+        crashed = crashed | inter[:, k]
+        impact = jnp.where(will[:, k, None], trans[:, k], impact)
+        has_impact = has_impact | will[:, k]
+    return v.replace(crashed=crashed, impact=impact, has_impact=has_impact)
 
 
 class NetworkEnv(Env):
@@ -143,7 +171,6 @@ class NetworkEnv(Env):
         self.spec = spec
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
-        self.collision_pairs = listed_pairs(config.num_vehicles, tuple(range(config.num_vehicles)))
         super().__init__(config, resolved, checked, bit_exact)
 
     def _key(self):
@@ -228,7 +255,7 @@ class NetworkEnv(Env):
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
             v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest)
             direction = heading_direction(v.heading, exact)
-            v = handle_listed_collisions(v, self.collision_pairs, dt, exact, direction)
+            v = handle_all_pairs(v, dt, exact, direction)
             v = handle_obstacle_collisions(v, params.obstacles, dt, direction, exact)
             return (v, direction), None
 

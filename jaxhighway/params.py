@@ -170,29 +170,39 @@ class EnvParams:
         policy_frequency): at 5 Hz, 25 float32 steps make 4.9999995 s < 5 s).
         `replace(max_steps_in_episode=k)` sets `duration` to the time after k steps.
         """
-        period = 1 / self.policy_frequency
-        zero = jnp.zeros_like(self.duration)
-
-        def not_truncated(carry):
-            return jnp.any(carry[0] < self.duration)
-
-        def step(carry):
-            time, steps = carry
-            running = time < self.duration
-            return jnp.where(running, time + period, time), steps + running
-
-        return jax.lax.while_loop(not_truncated, step, (zero, zero.astype(jnp.int32)))[1]
+        return steps_until(self.duration, self.policy_frequency)
 
     def time_after(self, steps: Array) -> Array:
         """Time [s] after `steps` env steps, accumulated as the env accumulates it."""
-        period = 1 / self.policy_frequency
-        steps = jnp.asarray(steps, jnp.int32)
+        return time_after(steps, self.duration.dtype, self.policy_frequency)
 
-        def step(k, time):
-            return jnp.where(k < steps, time + period, time)
 
-        zero = jnp.zeros(steps.shape, self.duration.dtype)
-        return jax.lax.fori_loop(0, jnp.max(steps), step, zero)
+def steps_until(duration: Array, policy_frequency: float) -> Array:
+    """Env steps until the accumulated time reaches `duration` (int32, any shape)."""
+    period = 1 / policy_frequency
+    zero = jnp.zeros_like(duration)
+
+    def not_truncated(carry):
+        return jnp.any(carry[0] < duration)
+
+    def step(carry):
+        time, steps = carry
+        running = time < duration
+        return jnp.where(running, time + period, time), steps + running
+
+    return jax.lax.while_loop(not_truncated, step, (zero, zero.astype(jnp.int32)))[1]
+
+
+def time_after(steps: Array, dtype, policy_frequency: float) -> Array:
+    """Time [s] after `steps` env steps, accumulated in `dtype` as the env does."""
+    period = 1 / policy_frequency
+    steps = jnp.asarray(steps, jnp.int32)
+
+    def step(k, time):
+        return jnp.where(k < steps, time + period, time)
+
+    zero = jnp.zeros(steps.shape, dtype)
+    return jax.lax.fori_loop(0, jnp.max(steps), step, zero)
 
 
 # Fields whose last axis is part of the value (its length is fixed by the config).

@@ -1,8 +1,9 @@
 """Top-down RGB frames in highway-env's look, as a pure JAX function (jit/vmap/scan).
 
 Port of highway_env/envs/common/graphics.py::EnvViewer.display, road/graphics.py::
-WorldSurface, LaneGraphics, RoadGraphics and vehicle/graphics.py::VehicleGraphics
-(highway-env 1.12.1), for the straight highway road.
+WorldSurface, LaneGraphics, RoadGraphics, RoadObjectGraphics and vehicle/graphics.py::
+VehicleGraphics (highway-env 1.12.1), for the straight highway road (`HighwayEnv`) and for
+road networks (`NetworkEnv`: merge-v0, ...; straight, sine and circular lanes, obstacles).
 
 - Camera (`WorldSurface`): the focus is the chosen controlled vehicle; origin = focus -
   (cx * W / S, cy * H / S) with `centering` (cx, cy) and `scaling` S [px/m]; a world point
@@ -17,16 +18,35 @@ WorldSurface, LaneGraphics, RoadGraphics and vehicle/graphics.py::VehicleGraphic
   (255, 100, 100), controlled (MDP) vehicles GREEN (50, 200, 0), traffic (IDM) BLUE
   (100, 200, 255).
 
+Road networks (`render(state, env, params=params)`: the lane table and the obstacles live
+in the params; `network_road_layer`, `_render_network`):
+- Lane lines: every lane side with a drawn line type, as LaneGraphics.display draws it:
+  segments of the lane (3 m stripes every 4.33 m phase-locked to s = 0, or 4.33 m pieces
+  of a continuous curve, or one long CONTINUOUS_LINE segment) inside highway-env's stripe
+  window around the frame, clipped to the lane, each one pygame's straight 1 px (or
+  max(int(0.3 S), 1) px) Bresenham line between the pixels of its end points, so curved
+  lanes are drawn as chords and a sine lane's CONTINUOUS_LINE sides as straight lines,
+  as in highway-env. The segments are traced and scattered (no per-pixel lane search).
+- Obstacles (road.objects), before the vehicles: a YELLOW (200, 200, 0) square of
+  int(2 S) px with the same 1 px outline, rotated like the vehicles. (highway-env turns
+  a hit obstacle RED; the state does not record obstacle hits, so they stay yellow.)
+- Pixels are int((p - origin) * S) with highway-env's origin = focus - (cx W, cy H) / S,
+  so with x64 the frames are highway-env's pixel for pixel (straight vehicles); in
+  float32 a line end or the ego can land one pixel over where highway-env's float64
+  value sits within rounding of a pixel boundary.
+
 Differences from highway-env: rotated sprites are sampled per pixel (pygame rotates the
 sprite image), so pixels of turning vehicles can differ at the edges; straight vehicles,
 lane lines and the background match pixel for pixel. Trajectories, the agent display
 callback and observation overlays are not drawn.
 
-Cost: lane lines are separable (row mask x column mask); each vehicle's sprite is
-evaluated on a fixed-size patch around its pixel (36 x 36 px at S = 5.5) and the patches
-are merged with one scatter-max (later slots win), so a frame costs about
+Cost: the highway's lane lines are separable (row mask x column mask); each vehicle's
+sprite is evaluated on a fixed-size patch around its pixel (36 x 36 px at S = 5.5) and the
+patches are merged with one scatter-max (later slots win), so a frame costs about
 H * W + N * patch^2 operations and no sequential loop (about 2 ms per 600 x 150 frame of
-highway-v0 on a 2-core CPU, see bench/results/render.md).
+highway-v0 on a 2-core CPU, see bench/results/render.md). A road network's lines cost
+O(drawn sides x stripes per side x pixels per stripe) scattered points (under 1 ms per
+merge-v0 frame).
 """
 
 import dataclasses
@@ -41,6 +61,8 @@ import numpy as np
 from jax import Array
 
 from jaxhighway.constants import LANE_LENGTH, LANE_WIDTH, LENGTH, WIDTH
+from jaxhighway.lanes import LaneTable, local_coordinates, position_at
+from jaxhighway.network import CONTINUOUS, CONTINUOUS_LINE, STRIPED, RoadSpec
 from jaxhighway.params import EnvConfig
 
 # Colours (road/graphics.py::WorldSurface, vehicle/graphics.py::VehicleGraphics)
@@ -50,6 +72,7 @@ RED = (255, 100, 100)
 GREEN = (50, 200, 0)
 BLUE = (100, 200, 255)
 OUTLINE = (60, 60, 60)  # VehicleGraphics.BLACK
+YELLOW = (200, 200, 0)  # RoadObjectGraphics.YELLOW: obstacles
 EGO_COLOR = GREEN
 TRAFFIC_COLOR = BLUE
 CRASHED_COLOR = RED
@@ -63,6 +86,10 @@ STRIPE_WIDTH = 0.3  # [m]
 TIRE_LENGTH = 1.0  # [m]
 HEADLIGHT_LENGTH, HEADLIGHT_WIDTH = 0.72, 0.6  # [m]
 STRAIGHT_HEADING = 2 * math.pi / 180  # [rad] smaller headings are drawn as 0
+
+# Obstacles (vehicle/objects.py::RoadObject.LENGTH, WIDTH)
+OBSTACLE_LENGTH = OBSTACLE_WIDTH = 2.0  # [m]
+OBSTACLE_KIND = 3  # colour kind after crashed / controlled / traffic vehicles
 
 # highway-env's defaults (envs/common/abstract.py::AbstractEnv.default_config)
 DEFAULT_WIDTH, DEFAULT_HEIGHT = 600, 150
@@ -142,6 +169,31 @@ class Camera:
         reach = max(math.hypot(cx - c, cy - c) for cx in (x, x + w) for cy in (y, y + h))
         return int(math.ceil(reach)) + 2
 
+    @property
+    def stripes_count(self) -> int:
+        """Stripes drawn per lane side (LaneGraphics.display): they cover
+        stripes_count * 4.33 m of the lane around the frame."""
+        return int(2 * (self.height + self.width) / (STRIPE_SPACING * self.scaling))
+
+    @property
+    def obstacle_sprite(self) -> tuple[int, int, int, int]:
+        """Obstacle rectangle (x, y, w, h) [px] in its square sprite of side
+        pix(OBSTACLE_LENGTH) (RoadObjectGraphics.display)."""
+        pix = self.pix
+        return (0, pix(OBSTACLE_LENGTH / 2 - OBSTACLE_WIDTH / 2), pix(OBSTACLE_LENGTH),
+                pix(OBSTACLE_WIDTH))  # fmt: skip
+
+    @property
+    def obstacle_sprite_center(self) -> float:
+        return self.pix(OBSTACLE_LENGTH) / 2
+
+    @property
+    def obstacle_patch_half(self) -> int:
+        x, y, w, h = self.obstacle_sprite
+        c = self.obstacle_sprite_center
+        reach = max(math.hypot(cx - c, cy - c) for cx in (x, x + w) for cy in (y, y + h))
+        return int(math.ceil(reach)) + 2
+
 
 def _check_int(name: str, value: Any) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):
@@ -172,7 +224,8 @@ def make_camera(
     "screen_height", "scaling", "centering_position") or highway-env's defaults.
 
     Args:
-        env: a `HighwayEnv` (its config dict supplies the defaults) or an `EnvConfig`.
+        env: a `HighwayEnv` or `NetworkEnv` (its config dict supplies the defaults) or an
+            `EnvConfig`.
 
     Raises:
         ValueError: naming the bad argument.
@@ -182,7 +235,8 @@ def make_camera(
     elif isinstance(getattr(env, "env_config", None), EnvConfig):
         env_config, cfg = env.env_config, dict(getattr(env, "config", {}) or {})
     else:
-        raise ValueError(f"env must be a jaxhighway HighwayEnv or EnvConfig, got {type(env)}")
+        raise ValueError(f"env must be a jaxhighway HighwayEnv, NetworkEnv or EnvConfig, got "
+                         f"{type(env)}")  # fmt: skip
     width = cfg.get("screen_width", DEFAULT_WIDTH) if width is None else width
     height = cfg.get("screen_height", DEFAULT_HEIGHT) if height is None else height
     scaling = cfg.get("scaling", DEFAULT_SCALING) if scaling is None else scaling
@@ -202,6 +256,7 @@ def render(
     state: Any,
     env: Any,
     *,
+    params: Any = None,
     agent: int | Array = 0,
     width: int | None = None,
     height: int | None = None,
@@ -215,8 +270,12 @@ def render(
 
     Args:
         state: an unbatched `EnvState` (or its `Vehicles`).
-        env: the `HighwayEnv` (or its `EnvConfig`): lane count, controlled slots, and the
+        env: the `HighwayEnv` (or its `EnvConfig`), or a road-network `NetworkEnv`
+            (merge-v0, ...): lane count or road's line types, controlled slots, and the
             defaults of the size arguments.
+        params: the env's params; required for a `NetworkEnv` (its lane table and
+            obstacles, unbatched: vmap over batched ones), unused for the straight
+            highway.
         agent: index of the controlled vehicle the camera follows (0..num_agents-1); a
             Python int, or an int array (traced, clipped to the valid range).
         width, height: frame size [px], Python ints (default: config "screen_width",
@@ -230,7 +289,8 @@ def render(
 
     Raises:
         ValueError: a size argument that is not a static Python number or out of range,
-            `agent` out of range, or a batched state (vmap over it instead).
+            `agent` out of range, a batched state (vmap over it instead), or a
+            `NetworkEnv` without its `params`.
     """
     camera = make_camera(env, width, height, scaling, centering)
     vehicles = getattr(state, "vehicles", state)
@@ -249,16 +309,52 @@ def render(
             f"state.vehicles.position has shape {jnp.shape(position)}; render draws one "
             "state (num_vehicles, 2): jax.vmap it over batched states"
         )
+    spec = getattr(env, "spec", None)
+    if isinstance(spec, RoadSpec):
+        lanes, obstacles = _network_road(params, spec)
+        return _render_network(
+            position, vehicles.heading, vehicles.crashed, vehicles.is_controlled,
+            jnp.asarray(agent, jnp.int32), lanes, obstacles.position, obstacles.heading,
+            camera, spec.line_types,
+        )  # fmt: skip
     return _render(
         position, vehicles.heading, vehicles.crashed, vehicles.is_controlled,
         jnp.asarray(agent, jnp.int32), camera,
     )  # fmt: skip
 
 
+def _network_road(params: Any, spec: RoadSpec) -> tuple[LaneTable, Any]:
+    """The lane table and obstacles of a network env's params, checked."""
+    if params is None:
+        raise ValueError(
+            "render needs params= for a road-network env (NetworkEnv): its lane table and "
+            "obstacles live in the params, e.g. jaxhighway.render(state, env, params=params)"
+        )
+    lanes, obstacles = getattr(params, "lanes", None), getattr(params, "obstacles", None)
+    if not isinstance(lanes, LaneTable) or obstacles is None:
+        raise ValueError(f"params must be the env's NetworkParams (with .lanes and .obstacles), "
+                         f"got {type(params).__name__}")  # fmt: skip
+    if jnp.shape(lanes.kind) != (spec.num_lanes,):
+        raise ValueError(
+            f"params.lanes has kind shape {jnp.shape(lanes.kind)}, expected ({spec.num_lanes},) "
+            "for this env's road: render draws one road (vmap over batched params)"
+        )
+    if jnp.ndim(obstacles.position) != 2 or jnp.shape(obstacles.position)[-1] != 2:
+        raise ValueError(f"params.obstacles.position has shape {jnp.shape(obstacles.position)}, "
+                         "expected (num_obstacles, 2) (vmap over batched params)")  # fmt: skip
+    return lanes, obstacles
+
+
 def _to_pixel(value: Array, focus: Array, offset: float, scaling: float) -> Array:
     """int((value - origin) * S) with origin = focus - offset / S, computed relative to the
     focus (float32-safe far down the road; the focus lands exactly on pixel `offset`)."""
     return jnp.trunc((value - focus) * scaling + offset).astype(jnp.int32)
+
+
+def _focus(position: Array, agent: Array, camera: Camera) -> Array:
+    """Position [m] of the controlled vehicle `agent` (clipped to the valid range)."""
+    controlled = jnp.asarray(camera.controlled, jnp.int32)
+    return position[controlled[jnp.clip(agent, 0, len(camera.controlled) - 1)]]
 
 
 def road_layer(focus: Array, camera: Camera) -> Array:
@@ -298,8 +394,28 @@ def vehicle_patches(heading: Array, camera: Camera) -> Array:
     """(num_vehicles, P, P) int8 sprite class of each patch pixel around a vehicle's pixel:
     0 none, 1 body, 2 headlight, 3 outline. Patch pixel (i, j) is frame pixel
     (py - P/2 + i, px - P/2 + j) for a vehicle on pixel (py, px)."""
-    half = camera.patch_half
-    c = camera.sprite_center
+    rects = camera.sprite
+    lights = (rects["light_left"], rects["light_right"])
+    return _sprite_classes(heading, camera.patch_half, camera.sprite_center, rects["body"], lights)
+
+
+def obstacle_patches(heading: Array, camera: Camera) -> Array:
+    """(num_obstacles, P, P) int8 sprite class (0 none, 1 body, 3 outline) of each patch
+    pixel around an obstacle's pixel (RoadObjectGraphics.display), as `vehicle_patches`."""
+    return _sprite_classes(heading, camera.obstacle_patch_half, camera.obstacle_sprite_center,
+                           camera.obstacle_sprite, ())  # fmt: skip
+
+
+def _sprite_classes(
+    heading: Array,
+    half: int,
+    c: float,
+    body_rect: tuple[int, int, int, int],
+    light_rects: tuple[tuple[int, int, int, int], ...],
+) -> Array:
+    """Sprite class of each pixel of a (2 half)^2 patch around each object's pixel: the
+    sprite (a filled body, headlights, a 1 px outline of the body) rotated by the heading
+    about its centre `c` [px]."""
     d = jnp.arange(2 * half) - half + 0.5  # pixel centre offsets from the vehicle's pixel
     h = jnp.where(jnp.abs(heading) > STRAIGHT_HEADING, heading, 0.0)
     cos, sin = jnp.cos(h)[:, None, None], jnp.sin(h)[:, None, None]
@@ -312,13 +428,45 @@ def vehicle_patches(heading: Array, camera: Camera) -> Array:
         x, y, w, hh = rect
         return (u >= x) & (u < x + w) & (v >= y) & (v < y + hh)
 
-    rects = camera.sprite
-    bx, by, bw, bh = rects["body"]
-    body = inside(rects["body"])
-    light = inside(rects["light_left"]) | inside(rects["light_right"])
+    bx, by, bw, bh = body_rect
+    body = inside(body_rect)
+    light = functools.reduce(lambda a, b: a | b, map(inside, light_rects)) if light_rects else None
     edge = body & ((u == bx) | (u == bx + bw - 1) | (v == by) | (v == by + bh - 1))
     # Drawing order of the sprite: body, headlights, then the outline of the body.
-    return jnp.where(edge, 3, jnp.where(light, 2, jnp.where(body, 1, 0))).astype(jnp.int8)
+    fill = jnp.where(body, 1, 0) if light is None else jnp.where(light, 2, jnp.where(body, 1, 0))
+    return jnp.where(edge, 3, fill).astype(jnp.int8)
+
+
+def _sprite_pixels(
+    position: Array,
+    focus: Array,
+    heading: Array,
+    half: int,
+    classes: Any,
+    camera: Camera,
+    origin: Array | None = None,
+) -> tuple[Array, Array]:
+    """(classes, flat frame index) (N, P, P) of each patch pixel of objects at `position`;
+    the index is height * width (dropped) off the frame and where the class is 0. The
+    objects' pixels are computed relative to the focus, or, given the frame's `origin`,
+    as highway-env computes them, int((position - origin) * S)."""
+    s = camera.scaling
+    w, h = camera.width, camera.height
+    cx, cy = camera.centering
+    if origin is None:
+        rel = jnp.clip(position - focus, -1e5, 1e5)  # keeps pixel indices in int32
+        px = _to_pixel(rel[:, 0], 0.0, cx * w, s)
+        py = _to_pixel(rel[:, 1], 0.0, cy * h, s)
+    else:
+        rel = jnp.clip(position - origin, -1e5, 1e5)
+        px = _to_pixel(rel[:, 0], 0.0, 0.0, s)
+        py = _to_pixel(rel[:, 1], 0.0, 0.0, s)
+    cls = classes(heading, camera).astype(jnp.int32)  # (N, P, P)
+    offsets = jnp.arange(2 * half, dtype=jnp.int32) - half
+    rows = py[:, None, None] + offsets[None, :, None]
+    cols = px[:, None, None] + offsets[None, None, :]
+    inside = (cls > 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
+    return cls, jnp.where(inside, rows * w + cols, h * w)  # h * w: dropped
 
 
 @functools.partial(jax.jit, static_argnames=("camera",))
@@ -330,11 +478,8 @@ def _render(
     agent: Array,
     camera: Camera,
 ) -> Array:
-    s = camera.scaling
     w, h = camera.width, camera.height
-    controlled = jnp.asarray(camera.controlled, jnp.int32)
-    focus = position[controlled[jnp.clip(agent, 0, len(camera.controlled) - 1)]]
-    cx, cy = camera.centering
+    focus = _focus(position, agent, camera)
 
     # Road: grey, white lane lines.
     lines = road_layer(focus, camera)
@@ -342,17 +487,9 @@ def _render(
     # Vehicles: each one's sprite classes on a fixed-size patch around its pixel. Painter's
     # order (later slots on top) without a sequential loop: one scatter-max of
     # code = slot * 16 + colour kind * 4 + class picks, per pixel, the last slot covering it.
-    half = camera.patch_half
     n = position.shape[0]
-    rel = jnp.clip(position - focus, -1e5, 1e5)  # keeps pixel indices in int32
-    px = _to_pixel(rel[:, 0], 0.0, cx * w, s)
-    py = _to_pixel(rel[:, 1], 0.0, cy * h, s)
-    cls = vehicle_patches(heading, camera).astype(jnp.int32)  # (N, P, P)
-    offsets = jnp.arange(2 * half, dtype=jnp.int32) - half
-    rows = py[:, None, None] + offsets[None, :, None]
-    cols = px[:, None, None] + offsets[None, None, :]
-    inside = (cls > 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
-    index = jnp.where(inside, rows * w + cols, h * w)  # h * w: dropped
+    cls, index = _sprite_pixels(position, focus, heading, camera.patch_half, vehicle_patches,
+                                camera)  # fmt: skip
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = (jnp.arange(n, dtype=jnp.int32) * 16 + kind * 4)[:, None, None] + cls
     winner = jnp.full(h * w, -1, jnp.int32).at[index.ravel()].max(code.ravel(), mode="drop")
@@ -362,6 +499,196 @@ def _render(
     ids = jnp.where(winner.reshape(h, w) >= 0, 2 + winner.reshape(h, w) % 16, lines)
     ids = jax.lax.optimization_barrier(ids)
     return jnp.asarray(color_table())[ids]
+
+
+PIXEL_LIMIT = 16383  # [px] |line end points| are clipped to this (int32-exact Bresenham)
+SEGMENT_STRETCH = 1.5  # bound on a segment's pixel length / (its length in s * scaling)
+
+
+def _bresenham(p1: Array, p2: Array) -> tuple[Array, ...]:
+    """Per line from pixel p1 to pixel p2 ((..., 2) int32): x-major (|dx| > |dy|), the
+    major and minor lengths D >= d, the major and minor steps (+-1), and the start's major
+    and minor coordinates."""
+    x1, y1, x2, y2 = p1[..., 0], p1[..., 1], p2[..., 0], p2[..., 1]
+    dx, dy = jnp.abs(x2 - x1), jnp.abs(y2 - y1)
+    x_major = dx > dy
+    step_x, step_y = jnp.where(x2 > x1, 1, -1), jnp.where(y2 > y1, 1, -1)
+    return (
+        x_major,
+        jnp.where(x_major, dx, dy),
+        jnp.where(x_major, dy, dx),
+        jnp.where(x_major, step_x, step_y),
+        jnp.where(x_major, step_y, step_x),
+        jnp.where(x_major, x1, y1),
+        jnp.where(x_major, y1, x1),
+    )
+
+
+def _line_index(p1: Array, p2: Array, drawn: Array, j: Array, width: int, camera: Camera) -> Array:
+    """Flat frame index (height * width: dropped) of the pixels of pygame's `draw.line`
+    from pixel p1 to pixel p2 ((..., 2) int32) of `width` px at major offsets j ((..., J)
+    int32, from p1 along the line): shape (..., J, width).
+
+    Bresenham's points (pygame-ce src_c/draw.c::draw_line, draw_line_width): at major
+    offset j in [0, D], the minor offset along the travel direction is ceil(j d / D - 1/2),
+    the integer m with (2m - 1) D < 2 j d <= (2m + 1) D; a thick line covers minor offsets
+    [-(width - 1) // 2, width // 2] around each point. pygame clips thick lines to the
+    frame before tracing them, which this does not; on 3000 random segments of width 1-3
+    crossing the frame's edges, and on intersection-v0's 2 px lines, the pixels are the same.
+    """
+    x_major, big, small, step, step_minor, major0, minor0 = (
+        a[..., None] for a in _bresenham(p1, p2)
+    )
+    big1 = jnp.maximum(big, 1)
+    # 2 j d + D < 2^31: |end points| <= PIXEL_LIMIT, so D, d <= 2 PIXEL_LIMIT, and j <= D.
+    m = (2 * jnp.clip(j, 0, big) * small + big1 - 1) // (2 * big1)
+    major = (major0 + step * j)[..., None]
+    t = jnp.arange(-((width - 1) // 2), width // 2 + 1, dtype=jnp.int32)
+    minor = (minor0 + step_minor * m)[..., None] + t
+    x_major = x_major[..., None]
+    x, y = jnp.where(x_major, major, minor), jnp.where(x_major, minor, major)
+    w, h = camera.width, camera.height
+    valid = (drawn[..., None] & (j >= 0) & (j <= big))[..., None]
+    valid &= (x >= 0) & (x < w) & (y >= 0) & (y < h)
+    return jnp.where(valid, y * w + x, h * w)
+
+
+def frame_origin(focus: Array, camera: Camera) -> Array:
+    """World position [m] of the frame's top-left corner, in highway-env's operation order
+    (WorldSurface.move_display_window_to): with x64, pixels int((p - origin) * S) are
+    highway-env's own."""
+    cx, cy = camera.centering
+    w, h, s = camera.width, camera.height, camera.scaling
+    return focus - jnp.asarray([cx * w / s, cy * h / s], focus.dtype)
+
+
+def network_road_layer(
+    focus: Array, lanes: LaneTable, camera: Camera, line_types: tuple[tuple[int, int], ...]
+) -> Array:
+    """(height, width) bool mask of the white lane-line pixels of a road network.
+
+    Port of road/graphics.py::LaneGraphics.display for every lane side whose line type
+    (`RoadSpec.line_types`, left then right) is drawn: from the lane coordinate s of the
+    frame's top-left world point (`lanes.local_coordinates`), stripes_count segments from
+    s0 = (int(s) // 4.33 - stripes_count // 2) * 4.33, each clipped to [0, length] and
+    skipped when not longer than 1.5 m; STRIPED: [s0 + 4.33 k, + 3 m]; CONTINUOUS:
+    [s0 + 4.33 k, + 4.33 m]; CONTINUOUS_LINE: one segment [s0, s0 + 4.33 stripes_count +
+    3 m]. Each segment is pygame's straight line between the pixels of its end points
+    `lane.position(s, -+width / 2)` (`lanes.position_at`), so the lines of curved lanes are
+    chords, as highway-env draws them (a CONTINUOUS_LINE side of a sine lane is one
+    straight line).
+
+    The segments are traced point by point (`_line_index`) and scattered into the mask:
+    a frame costs O(drawn sides x stripes_count x segment pixels), not O(lanes x pixels).
+    STRIPED/CONTINUOUS segments longer than SEGMENT_STRETCH x their length in s (sine
+    lanes with slopes over 48 degrees, lines of arcs under 4 m radius) are cut short.
+    """
+    s = camera.scaling
+    w, h = camera.width, camera.height
+    origin = frame_origin(focus, camera)
+    lw, count = camera.line_width, camera.stripes_count
+
+    def to_px(p):  # WorldSurface.vec2pix
+        p = jnp.clip(jnp.trunc((p - origin) * s), -PIXEL_LIMIT, PIXEL_LIMIT)
+        return p.astype(jnp.int32)
+
+    def side_lanes(kind):
+        """Lane rows (E, 1), lateral offsets (E, 1) and lane ids of the sides of `kind`."""
+        group = [(lane, side) for lane, kinds in enumerate(line_types)
+                 for side, k in enumerate(kinds) if k == kind]  # fmt: skip
+        if not group:
+            return None
+        ids = np.asarray([lane for lane, _ in group])
+        rows_ = jax.tree.map(lambda a: a[:, None], lanes.take(ids))
+        side = jnp.asarray([[side - 0.5] for _, side in group], rows_.width.dtype)
+        return rows_, side * rows_.width, ids  # lat = (side - 0.5) * lane.width_at(s)
+
+    def ends(rows_, lat, a, b):  # draw_stripes: pixels of the clipped segments' ends
+        p1 = to_px(position_at(rows_, a, lat, exact=True))
+        p2 = to_px(position_at(rows_, b, lat, exact=True))
+        return p1, p2, jnp.abs(a - b) > 0.5 * STRIPE_LENGTH
+
+    # Index of each lane's first stripe: int(s_origin) // 4.33 - stripes_count // 2.
+    s_origin, _ = local_coordinates(lanes, origin, exact=True)
+    first = jnp.floor(jnp.trunc(s_origin) / STRIPE_SPACING) - count // 2
+    index = []
+    group = side_lanes(CONTINUOUS_LINE)
+    if group is not None:
+        rows_, lat, ids = group
+        s0 = first[ids][:, None] * STRIPE_SPACING
+        a = jnp.clip(s0, 0, rows_.length)
+        b = jnp.clip(s0 + count * STRIPE_SPACING + STRIPE_LENGTH, 0, rows_.length)
+        p1, p2, drawn = ends(rows_, lat, a, b)
+        # One long line per side: trace it over the frame's extent along its major axis.
+        _, _, _, step, _, major0, _ = _bresenham(p1, p2)  # (E, 1)
+        j = (jnp.arange(max(w, h), dtype=jnp.int32) - major0[..., None]) * step[..., None]
+        index.append(_line_index(p1, p2, drawn, j, lw, camera).ravel())
+    points = int(math.ceil(SEGMENT_STRETCH * STRIPE_SPACING * s)) + 2
+    j = jnp.arange(points, dtype=jnp.int32)
+    for kind, length in ((STRIPED, STRIPE_LENGTH), (CONTINUOUS, STRIPE_SPACING)):
+        group = side_lanes(kind)
+        if group is None:
+            continue
+        rows_, lat, ids = group
+        # s0 + k * 4.33 (E, count), in highway-env's operation order.
+        start = first[ids][:, None] * STRIPE_SPACING + jnp.arange(count) * STRIPE_SPACING
+        a = jnp.clip(start, 0, rows_.length)
+        b = jnp.clip(start + length, 0, rows_.length)
+        p1, p2, drawn = ends(rows_, lat, a, b)
+        index.append(_line_index(p1, p2, drawn, j, lw, camera).ravel())
+    mask = jnp.zeros(h * w, bool)
+    if index:
+        mask = mask.at[jnp.concatenate(index)].set(True, mode="drop")
+    return mask.reshape(h, w)
+
+
+@functools.partial(jax.jit, static_argnames=("camera", "line_types"))
+def _render_network(
+    position: Array,
+    heading: Array,
+    crashed: Array,
+    is_controlled: Array,
+    agent: Array,
+    lanes: LaneTable,
+    obstacle_position: Array,
+    obstacle_heading: Array,
+    camera: Camera,
+    line_types: tuple[tuple[int, int], ...],
+) -> Array:
+    w, h = camera.width, camera.height
+    focus = _focus(position, agent, camera)
+    origin = frame_origin(focus, camera)
+    lines = network_road_layer(focus, lanes, camera, line_types)
+
+    # Obstacles then vehicles (EnvViewer.display), merged as in `_render`: obstacle j gets
+    # code j * 16 + OBSTACLE_KIND * 4 + class, vehicle slot i (i + M) * 16 + kind * 4 + class.
+    n, m = position.shape[0], obstacle_position.shape[0]
+    cls, index = _sprite_pixels(position, focus, heading, camera.patch_half, vehicle_patches,
+                                camera, origin)  # fmt: skip
+    kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
+    code = ((jnp.arange(n, dtype=jnp.int32) + m) * 16 + kind * 4)[:, None, None] + cls
+    index, code = index.ravel(), code.ravel()
+    if m:
+        o_cls, o_index = _sprite_pixels(
+            obstacle_position.astype(position.dtype), focus,
+            obstacle_heading.astype(heading.dtype), camera.obstacle_patch_half,
+            obstacle_patches, camera, origin,
+        )  # fmt: skip
+        o_code = (jnp.arange(m, dtype=jnp.int32) * 16 + OBSTACLE_KIND * 4)[:, None, None] + o_cls
+        index = jnp.concatenate([o_index.ravel(), index])
+        code = jnp.concatenate([o_code.ravel(), code])
+    winner = jnp.full(h * w, -1, jnp.int32).at[index].max(code, mode="drop")
+    ids = jnp.where(winner.reshape(h, w) >= 0, 2 + winner.reshape(h, w) % 16, lines)
+    ids = jax.lax.optimization_barrier(ids)
+    return jnp.asarray(network_color_table())[ids]
+
+
+@functools.cache
+def network_color_table() -> np.ndarray:
+    """uint8 (18, 3): `color_table`, then the obstacles' (OBSTACLE_KIND) classes: unused,
+    body YELLOW, unused, outline."""
+    obstacle = [YELLOW, YELLOW, lighten(YELLOW), OUTLINE]
+    return np.concatenate([color_table(), np.asarray(obstacle, np.uint8)])
 
 
 @functools.cache

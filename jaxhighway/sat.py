@@ -102,8 +102,10 @@ def rectangles_intersecting(
     direction_b: Array,
     displacement_a: Array,
     displacement_b: Array,
+    size_b: tuple[float, float] = (LENGTH, WIDTH),
 ) -> tuple[Array, Array, Array]:
-    """`polygons_intersecting` of two vehicle rectangles, from centres and headings.
+    """`polygons_intersecting` of a vehicle rectangle A and a rectangle B (a vehicle, or
+    an obstacle with `size_b` = (2, 2) m), from centres and headings.
 
     The same separating-axis test on the same 8 signed edge normals in the same order
     (A's -u, w, u, -w, then B's, with u the heading and w its left normal), but each
@@ -116,6 +118,7 @@ def rectangles_intersecting(
         position_a, position_b: (..., 2) centres [m].
         direction_a, direction_b: (..., 2) unit headings (cos, sin).
         displacement_a, displacement_b: (..., 2) displacements over the frame [m].
+        size_b: B's (length, width) [m].
 
     Returns:
         (intersecting, will_intersect, translation) as `polygons_intersecting`.
@@ -123,13 +126,19 @@ def rectangles_intersecting(
     Source: highway_env/utils.py::are_polygons_intersecting
     """
     half_length, half_width = LENGTH / 2, WIDTH / 2
+    half_length_b, half_width_b = size_b[0] / 2, size_b[1] / 2
     ua, ub = direction_a, direction_b
     wa = jnp.stack([-ua[..., 1], ua[..., 0]], -1)
     wb = jnp.stack([-ub[..., 1], ub[..., 0]], -1)
     cos_d = jnp.abs(ua[..., 0] * ub[..., 0] + ua[..., 1] * ub[..., 1])
     sin_d = jnp.abs(ua[..., 0] * ub[..., 1] - ua[..., 1] * ub[..., 0])
-    along = half_length * cos_d + half_width * sin_d  # other's extent on a u axis
-    across = half_length * sin_d + half_width * cos_d  # other's extent on a w axis
+    along = half_length * cos_d + half_width * sin_d  # A's extent on B's u axis
+    across = half_length * sin_d + half_width * cos_d  # A's extent on B's w axis
+    if (half_length_b, half_width_b) == (half_length, half_width):
+        along_b, across_b = along, across
+    else:
+        along_b = half_length_b * cos_d + half_width_b * sin_d  # B's extent on A's u axis
+        across_b = half_length_b * sin_d + half_width_b * cos_d  # B's extent on A's w axis
     rel = displacement_a - displacement_b
     center = position_a - position_b
 
@@ -137,8 +146,8 @@ def rectangles_intersecting(
         return p[..., 0] * n[..., 0] + p[..., 1] * n[..., 1]
 
     # (unit axis, half extent of A, half extent of B) of the 4 axis directions.
-    directions = [(ua, half_length, along), (wa, half_width, across),
-                  (ub, along, half_length), (wb, across, half_width)]  # fmt: skip
+    directions = [(ua, half_length, along_b), (wa, half_width, across_b),
+                  (ub, along, half_length_b), (wb, across, half_width_b)]  # fmt: skip
     projected = [(dot(position_a, n), ea, dot(position_b, n), eb, dot(rel, n), dot(center, n), n)
                  for n, ea, eb in directions]  # fmt: skip
     # Highway-env's axis order: -u, w, u, -w of A, then of B.

@@ -2,6 +2,8 @@
 
 - `rollout_frames`: one episode of a policy, rendered with `jaxhighway.render` inside a
   single jitted `lax.scan` (no auto-reset; frames after the episode's end are dropped).
+  Works for the straight highway (`HighwayEnv`) and road networks (`NetworkEnv`, e.g.
+  merge-v0, whose params carry the lanes and obstacles `render` draws).
 - `render_frames`: frames of an already stacked state trajectory (any leading axes).
 - `write_video`: frames to a .gif (Pillow) or .mp4 (imageio-ffmpeg) file through imageio,
   imported only there.
@@ -30,8 +32,8 @@ import numpy as np
 from jax import Array
 
 from jaxhighway.constants import IDLE
-from jaxhighway.env import HighwayEnv
-from jaxhighway.params import EnvParams
+from jaxhighway.env import Env, HighwayEnv
+from jaxhighway.network_env import NetworkEnv
 from jaxhighway.render import make_camera, render
 from jaxhighway.utils import compiler_options
 
@@ -41,7 +43,7 @@ Policy = Callable[[Array, Array], Array]
 VIDEO_REAL_TIME_RATIO = 2  # envs/common/abstract.py::AbstractEnv.update_metadata
 
 
-def video_fps(env: HighwayEnv, every_frame: bool = False) -> float:
+def video_fps(env: Env, every_frame: bool = False) -> float:
     """highway-env's `render_fps`: 2 x policy_frequency, or 2 x simulation_frequency when
     every simulation frame is rendered."""
     c = env.env_config
@@ -49,26 +51,35 @@ def video_fps(env: HighwayEnv, every_frame: bool = False) -> float:
                                           else c.policy_frequency))  # fmt: skip
 
 
-def frame_env(env: HighwayEnv) -> HighwayEnv:
+def frame_env(env: Env) -> Env:
     """A copy of `env` whose `step_env` advances one simulation frame (policy_frequency =
     simulation_frequency); its time and rewards are meaningless, its vehicles are not."""
     c = env.env_config
     fine = dataclasses.replace(c, policy_frequency=c.simulation_frequency)
+    if isinstance(env, NetworkEnv):
+        return NetworkEnv(env.scenario, fine, env.config, env.spec, checked=False,
+                          bit_exact=env.bit_exact)  # fmt: skip
     return HighwayEnv(fine, env.config, checked=False)
 
 
-def episode_steps(env: HighwayEnv, params: EnvParams) -> int:
-    """Env steps of a full-length episode: ceil(duration * policy_frequency)."""
-    return int(math.ceil(float(params.duration) * env.env_config.policy_frequency - 1e-9))
+def episode_steps(env: Env, params: Any) -> int:
+    """Env steps of a full-length episode: ceil(duration * policy_frequency), or the
+    scenario's step cap where there is no time limit (merge-v0: its episodes end when the
+    ego crashes or passes the merge), see `Env.episode_step_bound`."""
+    duration = float(params.duration)
+    if not math.isfinite(duration):
+        return env.episode_step_bound(params)
+    return int(math.ceil(duration * env.env_config.policy_frequency - 1e-9))
 
 
-def render_frames(states: Any, env: HighwayEnv, **render_kwargs: Any) -> Array:
+def render_frames(states: Any, env: Env, params: Any = None, **render_kwargs: Any) -> Array:
     """Frames of a stacked trajectory (e.g. the states of a `lax.scan`), jitted and vmapped
     over every leading axis: uint8 (*leading, height, width, 3).
 
     Args:
         states: `EnvState` whose vehicle arrays have leading axes (time, envs, ...).
         env: the env.
+        params: the env's params (unbatched), required for a `NetworkEnv` (see `render`).
         **render_kwargs: `agent`, `width`, `height`, `scaling`, `centering` of `render`.
     """
     make_camera(env, *(render_kwargs.get(k) for k in ("width", "height", "scaling",
@@ -76,18 +87,19 @@ def render_frames(states: Any, env: HighwayEnv, **render_kwargs: Any) -> Array:
     vehicles = getattr(states, "vehicles", states)
     lead = vehicles.speed.shape[:-1]
     flat = jax.tree.map(lambda x: x.reshape(-1, *x.shape[len(lead) :]), vehicles)
-    frames = _render_batch(flat, env, tuple(sorted(render_kwargs.items())))
+    params = params if isinstance(env, NetworkEnv) else None  # the highway's road is fixed
+    frames = _render_batch(flat, params, env, tuple(sorted(render_kwargs.items())))
     return frames.reshape(*lead, *frames.shape[1:])
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _render_batch(vehicles, env, kwargs):
-    return jax.vmap(lambda v: render(v, env, **dict(kwargs)))(vehicles)
+@functools.partial(jax.jit, static_argnums=(2, 3))
+def _render_batch(vehicles, params, env, kwargs):
+    return jax.vmap(lambda v: render(v, env, params=params, **dict(kwargs)))(vehicles)
 
 
 def rollout_frames(
-    env: HighwayEnv,
-    params: EnvParams,
+    env: Env,
+    params: Any,
     policy: Policy,
     key: Array,
     *,
@@ -101,11 +113,11 @@ def rollout_frames(
     stops at its end (`info["done"]`) or after `num_steps`.
 
     Args:
-        env, params: the env.
+        env, params: the env (a `HighwayEnv` or a `NetworkEnv`) and its params.
         policy: `policy(key, obs) -> action`.
         key: PRNG key (reset and policy keys are split from it).
         num_steps: env steps to run at most (default: a full episode,
-            ceil(duration * policy_frequency)).
+            `episode_steps`).
         every_frame: render every simulation frame (n_frames per env step) instead of one
             frame per env step.
         **render_kwargs: `agent`, `width`, `height`, `scaling`, `centering` of `render`.
@@ -151,21 +163,21 @@ def _rollout(env, params, policy, key, num_steps, every_frame, kwargs):
     per_step = c.n_frames if every_frame else 1
     key_reset, key_run = jax.random.split(key)
     obs, state = env.reset_env(key_reset, params)
-    frame0 = render(state, env, **kwargs)
+    frame0 = render(state, env, params=params, **kwargs)
 
     def step(carry, key):
         obs, state, running, ret = carry
         key_act, key_step = jax.random.split(key)
         action = policy(key_act, obs)
         obs, new_state, reward, _, _, info = env.step_env(key_step, state, action, params)
-        frames = render(new_state, env, **kwargs)[None]
+        frames = render(new_state, env, params=params, **kwargs)[None]
         if every_frame and per_step > 1:
 
             def frame(s, i):
                 # The action on the first frame, then IDLE (action id 1 in every space).
                 a = jnp.where(i == 0, jnp.asarray(action, jnp.int32), IDLE)
                 _, s, *_ = fine.step_env(key_step, s, a, params)
-                return s, render(s, env, **kwargs)
+                return s, render(s, env, params=params, **kwargs)
 
             _, sub = jax.lax.scan(frame, state, jnp.arange(per_step - 1))
             frames = jnp.concatenate([sub, frames])
@@ -210,8 +222,8 @@ def write_video(path: str | Path, frames: Any, fps: float) -> Path:
 
 
 def rollout_gif(
-    env: HighwayEnv,
-    params: EnvParams,
+    env: Env,
+    params: Any,
     policy: Policy,
     key: Array,
     path: str | Path,

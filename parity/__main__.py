@@ -7,6 +7,7 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --suite highway-v0 multi-agent --seeds 200 --out parity/results
     python -m parity --config my_config.json --env-id highway-v0 --seeds 50
     python -m parity --bit-exact --seeds 200
+    python -m parity --suite merge-v0 merge-v1 --policy random lanes --seeds 200
 
 With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
 and the table's errors should all read 0.
@@ -56,6 +57,9 @@ SUITE = {
     # Two controlled vehicles with a single-agent action and observation: highway-env
     # drives, observes and rewards the first only; the second keeps its targets.
     "2-controlled-single-action": ("highway-v0", {"controlled_vehicles": 2, "vehicles_count": 10}),
+    # Road networks (highway-env has no multi-agent merge: single agent only).
+    "merge-v0": ("merge-v0", {}),
+    "merge-v1": ("merge-v1", {}),
 }
 
 

@@ -103,8 +103,8 @@ def test_closest_and_next_lane_equal_highway_env(x64):
     rng = np.random.default_rng(1)
     points = np.stack([rng.uniform(-20, 480, 2000), rng.uniform(-4, 18, 2000)], -1)
     headings = rng.uniform(-0.5, 0.5, 2000)
-    want = [spec.lane_id(hw_net.get_closest_lane_index(p, h)) for p, h in zip(points, headings,
-                                                                                strict=True)]  # fmt: skip
+    pairs = zip(points, headings, strict=True)
+    want = [spec.lane_id(hw_net.get_closest_lane_index(p, h)) for p, h in pairs]
     got = jax.jit(lambda p, h: L.closest_lane(table, p, h))(points, headings)
     np.testing.assert_array_equal(np.asarray(got), want)
     # Continuations from every lane, at positions near its end.

@@ -88,7 +88,9 @@ class JaxHighwayEnv(gym.Env):
         self.jax_env, self.params = jaxhighway.make(env_id, config)
         self.config = self.jax_env.config
         self.metadata = {**self.metadata, "render_fps": self.jax_env.env_config.policy_frequency}
-        self._render_fn = jax.jit(lambda state: jaxhighway.render(state, self.jax_env))
+        self._render_fn = jax.jit(
+            lambda state, params: jaxhighway.render(state, self.jax_env, params=params)
+        )
         obs, act = single_spaces(self.jax_env)
         k = self.jax_env.num_agents
         self._multi_obs = self.jax_env.multi_agent
@@ -117,7 +119,7 @@ class JaxHighwayEnv(gym.Env):
         """The current frame (uint8 (H, W, 3)) with render_mode="rgb_array", else None."""
         if self.render_mode is None or self._state is None:
             return None
-        return np.asarray(self._render_fn(self._state))
+        return np.asarray(self._render_fn(self._state, self.params))
 
     def step(self, action):
         if self._state is None:

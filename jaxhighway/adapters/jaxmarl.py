@@ -199,7 +199,7 @@ class JaxMARLHighway(MultiAgentEnv):
 
     def get_obs(self, state: EnvState) -> dict[str, Array]:
         """{agent: obs_shape} of `state` (used by `step` with `reset_state`)."""
-        return self._split(self._shape_obs(self.env.observe(state)))
+        return self._split(self._shape_obs(self.env.observe(state, self.params)))
 
     def get_avail_actions(self, state: EnvState) -> dict[str, Array]:
         """{agent: (num_actions,) bool}, all True: DiscreteMetaAction allows every action
@@ -212,7 +212,7 @@ class JaxMARLHighway(MultiAgentEnv):
     def get_world_state(self, state: EnvState) -> Array:
         """(K, K * V * F): all agents' flat observations concatenated in agent order, the
         same row for every agent, as MAPPO's `MPEWorldStateWrapper` builds it."""
-        flat = self.env.observe(state).reshape(-1)
+        flat = self.env.observe(state, self.params).reshape(-1)
         return jnp.broadcast_to(flat, (self.num_agents, flat.shape[0]))
 
     def world_state_size(self) -> int:

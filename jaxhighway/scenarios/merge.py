@@ -115,6 +115,8 @@ class MergeScenario:
     name = "merge"
     ids = ("merge-v0", "merge-v1")
     MAX_AGENTS = len(AGENT_SPOTS)
+    # No time limit in highway-env; fixed-length rollouts stop here (EnvPool's cap).
+    EPISODE_STEP_CAP = 200
 
     def default_config(self, env_id: str) -> dict:
         cfg = {k: copy.deepcopy(HIGHWAY_DEFAULTS[k]) for k in ABSTRACT_KEYS}
@@ -183,6 +185,7 @@ class MergeScenario:
             ),
             spawn={"delta": scalar(IDM_DELTA)},
             policy_frequency=cfg["policy_frequency"],
+            episode_step_cap=self.EPISODE_STEP_CAP,
         )
         env = NetworkEnv(self, env_config, cfg, spec, checked=checked, bit_exact=bit_exact)
         return env, params
