@@ -20,7 +20,7 @@ from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
-from jaxhighway.scenario import spawn_vehicles
+from jaxhighway.scenarios.highway import spawn_vehicles
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import compiler_options, float_dtype
 
@@ -330,6 +330,7 @@ class HighwayEnv(Env):
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
             info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
         return obs, state, reward, terminated, truncated, info
+
 
 def _top_level() -> bool:
     """Whether no JAX transformation is tracing the caller (its arguments are concrete)."""

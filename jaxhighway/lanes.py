@@ -195,8 +195,9 @@ def heading_at(lane: LaneTable, s: Array, exact: bool = False) -> Array:
     kinds = lane.kinds
     out = {}
     if STRAIGHT in kinds:
-        out[STRAIGHT] = jnp.broadcast_to(lane.heading, jnp.broadcast_shapes(lane.heading.shape,
-                                                                            s.shape))
+        out[STRAIGHT] = jnp.broadcast_to(
+            lane.heading, jnp.broadcast_shapes(lane.heading.shape, s.shape)
+        )
     if SINE in kinds:
         slope = elementwise(
             lambda xp, a, w, s, p: xp.arctan(a * w * xp.cos(w * s + p)),
@@ -252,9 +253,7 @@ def local_angle(lane: LaneTable, heading: Array, s: Array, exact: bool = False) 
     return wrap_to_pi(heading - heading_at(lane, s, exact), exact)
 
 
-def closest_lane(
-    table: LaneTable, position: Array, heading: Array, exact: bool = False
-) -> Array:
+def closest_lane(table: LaneTable, position: Array, heading: Array, exact: bool = False) -> Array:
     """Lane id minimising `distance_with_heading` over every lane, first on ties (int32).
 
     Args:
@@ -265,6 +264,7 @@ def closest_lane(
     Source: highway_env/road/road.py::RoadNetwork.get_closest_lane_index and
     road/lane.py::AbstractLane.distance_with_heading
     """
+
     def distance_with_heading(lanes, s, r):
         angle = jnp.abs(local_angle(lanes, heading[..., None], s, exact))
         return distance(lanes, s, r) + 1.0 * angle

@@ -293,7 +293,9 @@ class NetworkEnv(Env):
             "speed": vehicles.speed[controlled],
             "crashed": vehicles.crashed[controlled],
             "on_road": is_on_road(
-                params.lanes, vehicles.position[controlled], vehicles.lane_index[controlled],
+                params.lanes,
+                vehicles.position[controlled],
+                vehicles.lane_index[controlled],
                 self.bit_exact,
             ),  # fmt: skip
             "rewards": components,

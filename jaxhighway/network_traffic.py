@@ -87,8 +87,9 @@ def topology(spec: RoadSpec, connected_lanes: bool, dtype) -> RoadTopology:
         road=jnp.asarray(roads, jnp.int32),
         next_lanes=jnp.asarray(padded(spec.next_lanes, -1, np.int32)),
         search_lanes=padded([[lane for lane, _ in c] for c in search], -1, np.int32),
-        search_offsets=jnp.asarray(padded([[off for _, off in c] for c in search], 0.0,
-                                          np.float64), dtype),  # fmt: skip
+        search_offsets=jnp.asarray(
+            padded([[off for _, off in c] for c in search], 0.0, np.float64), dtype
+        ),  # fmt: skip
     )
 
 
@@ -393,9 +394,7 @@ def act(
     acting = ~v.is_controlled & ~v.crashed
     follows = v.is_controlled | acting
     old_target = v.target_lane_index
-    target = jnp.where(
-        follows, follow_road(lanes, topo, old_target, v.position, exact), old_target
-    )
+    target = jnp.where(follows, follow_road(lanes, topo, old_target, v.position, exact), old_target)
     lane = v.lane_index
     mid_change = acting & (lane != target)
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)

@@ -39,7 +39,7 @@ from jaxhighway.config import IDM_VEHICLE
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams, near_split
-from jaxhighway.scenario import spawn_layout
+from jaxhighway.scenarios.highway import spawn_layout
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 

@@ -6,7 +6,7 @@ import numpy as np
 
 import jaxhighway
 from jaxhighway.mobil import abort_lane_changes
-from jaxhighway.scenario import build_vehicles
+from jaxhighway.scenarios.highway import build_vehicles
 
 
 def sequential_abort(x, speed, lane, target, mid_change, started_target, params, in_order=True):

@@ -30,6 +30,7 @@ def rollout(window: int, max_pairs: int, num_envs: int = 4, steps: int = 8):
     return jax.jit(lambda s: jax.lax.scan(body, s, actions)[1])(state)
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 @pytest.mark.usefixtures("x64")
 def test_bounds_do_not_change_the_trajectories():
     n = DENSE["vehicles_count"] + 1
@@ -49,6 +50,7 @@ def test_bounds_do_not_change_the_trajectories():
             )  # fmt: skip
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 @pytest.mark.usefixtures("x64")
 def test_listed_pairs_equal_the_sorted_broad_phase():
     """highway-fast-v0 (traffic does not check collisions) lists the pairs with the ego

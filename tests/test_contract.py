@@ -139,9 +139,9 @@ def make_train(config: dict):
 
             def loss_fn(p):
                 logits, v = network.apply(p, obs)
-                log_prob = jnp.take_along_axis(
-                    jax.nn.log_softmax(logits), action[..., None], -1
-                )[..., 0]
+                log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), action[..., None], -1)[
+                    ..., 0
+                ]
                 ratio = jnp.exp(log_prob - old_log_prob)
                 adv = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
                 clipped = jnp.clip(ratio, 0.8, 1.2) * adv

@@ -74,6 +74,7 @@ def test_use_cpu_cores_rejects_bad_counts():
     assert jaxhighway.cpu.usable_cores() >= 1
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_chunked_step_equals_one_batch():
     """Stepping 8 envs as 4 sequential chunks of 2 gives the same trajectories, bit for
     bit, as one batch of 8."""

@@ -101,6 +101,7 @@ def _iterate_once(config, edit_env_state):
     return rs, after
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_truncated_transition_stores_the_pre_reset_next_obs():
     """At the time limit the env auto-resets; the stored next_obs must be the last
     observation of the finished episode, not the new episode's first one."""
@@ -127,6 +128,7 @@ def test_truncated_transition_stores_the_pre_reset_next_obs():
     assert not np.all(crashed)
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_crashed_agent_is_terminal_then_masked():
     """Agent 1 of env 0 starts crashed: its first transition is terminal (no bootstrap);
     after it, the agent is dead for the rest of the episode and its transitions are

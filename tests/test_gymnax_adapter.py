@@ -271,6 +271,7 @@ def test_rejax_ppo_trains_on_legacy_env():
     assert all(np.isfinite(leaf).all() for leaf in jax.tree.leaves(ts.actor_ts.params))
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_rejax_dqn_trains_on_legacy_env():
     """rejax 0.1.3 DQN (replay buffer shaped from the gymnax spaces), a few updates."""
     env, params = GymnaxLegacyHighway.make(FAST, REJAX_CONFIG)

@@ -105,6 +105,7 @@ def test_compute_gae_truncation_bootstraps_and_termination_does_not():
     np.testing.assert_allclose(adv[:2, 0], [0.5 + GAMMA * 10.0 - 1.0, 0.5 - 2.0], rtol=1e-6)
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_rollout_bootstraps_truncation_from_final_observation():
     fns = ippo.make_train_fns(TINY)
     env, env_params = ippo.make_env(TINY)

@@ -430,6 +430,7 @@ def test_scan_jit_vmap_equals_step_auto_reset():
         assert np.asarray(dones[a])[d].all()
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_works_without_jaxmarl():
     code = """
 import sys

@@ -73,8 +73,15 @@ def test_multi_agent_merge_in_users_jit():
         ({"controlled_vehicles": 5}, "controlled_vehicles"),
         ({"lanes_count": 3}, "unknown config key"),
         ({"merging_speed_reward": "x"}, "merging_speed_reward"),
-        ({"collision_reward": 1, "merging_speed_reward": 0, "high_speed_reward": 1,
-          "right_lane_reward": 0}, "collision_reward"),
+        (
+            {
+                "collision_reward": 1,
+                "merging_speed_reward": 0,
+                "high_speed_reward": 1,
+                "right_lane_reward": 0,
+            },
+            "collision_reward",
+        ),
     ],
 )
 def test_bad_merge_config(config, message):
@@ -85,3 +92,12 @@ def test_bad_merge_config(config, message):
 def test_unknown_id_lists_the_known_ones():
     with pytest.raises(ValueError, match="merge-v0"):
         jaxhighway.make("merge-v9")
+
+
+def test_no_time_limit_has_a_step_cap():
+    env, params = jaxhighway.make("merge-v0")
+    assert np.isinf(float(params.duration))
+    assert int(params.max_steps_in_episode) == params.episode_step_cap == 200
+    assert env.episode_step_bound(params) == 200
+    capped = params.replace(max_steps_in_episode=15)  # gymnax's way to set a time limit
+    assert int(capped.max_steps_in_episode) == 15 and env.episode_step_bound(capped) == 15

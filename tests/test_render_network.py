@@ -239,9 +239,17 @@ def test_lane_lines_match_highway_env_road_graphics(env_id):
     pytest.importorskip("highway_env")
     pygame = pytest.importorskip("pygame")
     from highway_env.road.graphics import RoadGraphics, WorldSurface
+    from highway_env.vehicle import behavior
 
-    hw = gym.make(env_id)
-    hw.reset(seed=0)
+    # intersection-v0's reset sets IDMVehicle's class constants for every later env
+    # (DISTANCE_WANTED, COMFORT_ACC_*): restore them, or later tests see its traffic.
+    saved = {k: v for k, v in vars(behavior.IDMVehicle).items() if k.isupper()}
+    try:
+        hw = gym.make(env_id)
+        hw.reset(seed=0)
+    finally:
+        for k, v in saved.items():
+            setattr(behavior.IDMVehicle, k, v)
     u = hw.unwrapped
     cfg = u.config
     w, h, s = cfg["screen_width"], cfg["screen_height"], float(cfg["scaling"])

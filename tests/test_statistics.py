@@ -29,6 +29,7 @@ def fast_runs():
     return metrics
 
 
+@pytest.mark.slow  # moved out of the default suite (its time budget); run with -m slow
 def test_float32_episode_statistics_match_float64():
     m = fast_runs()
     ind = st.independent_tests(m["f32"], m["f64"], reps=500)
