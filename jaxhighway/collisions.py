@@ -296,13 +296,21 @@ def handle_listed_collisions(
     n = v.speed.shape[0]
     if len(pairs[0]) == 0:
         return v
+    i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
+    inter, will, trans = _tested_pairs(v, pairs, dt, exact, direction)
+    return _apply_outcome(v, _pair_outcome(n, i, j, inter, will, trans))
+
+
+def _tested_pairs(v: Vehicles, pairs, dt: float, exact: bool, direction: Array | None):
+    """(intersecting, will_intersect, translation) of static pairs (i < j), masked by
+    `check_collisions` and highway-env's pre-check."""
     direction = v.direction if direction is None else direction
     i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
     delta = v.position[j] - v.position[i]
     dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
     tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
     inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
-    return _apply_outcome(v, _pair_outcome(n, i, j, inter & tested, will & tested, trans))
+    return inter & tested, will & tested, trans
 
 
 @jax.named_scope("collisions.handle_all_pairs")
@@ -322,13 +330,7 @@ def handle_all_pairs(
     pairs = listed_pairs(n, tuple(range(n)))
     if len(pairs[0]) == 0:
         return v
-    direction = v.direction if direction is None else direction
-    i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
-    delta = v.position[j] - v.position[i]
-    dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
-    tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
-    inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
-    inter, will = inter & tested, will & tested
+    inter, will, trans = _tested_pairs(v, pairs, dt, exact, direction)
     crashed = [v.crashed[k] for k in range(n)]
     impact = [v.impact[k] for k in range(n)]
     has_impact = [v.has_impact[k] for k in range(n)]

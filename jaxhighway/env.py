@@ -95,6 +95,15 @@ class Env:
     def action_shape(self) -> tuple[int, ...]:
         return (self.num_agents,) if self.env_config.multi_agent_action else ()
 
+    def _action_ids(self, action: Array, device_checks: bool) -> Array:
+        """(num_agents,) action ids (-1 where invalid); with `device_checks`, a host
+        callback raises on a bad action."""
+        ids = action_ids(action, self.env_config, self.num_agents)
+        if device_checks:
+            bad_action = functools.partial(_raise_if_bad_action, self.env_config, self.num_agents)
+            jax.debug.callback(bad_action, jnp.any(ids < 0), action)
+        return ids
+
     def episode_step_bound(self, params) -> int:
         """Env steps after which an episode has surely ended (host int, for fixed-length
         evaluation rollouts): the time limit's steps, or the scenario's cap where
@@ -293,10 +302,7 @@ class HighwayEnv(Env):
     def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
-        ids = action_ids(action, c, self.num_agents)
-        if device_checks:
-            bad_action = functools.partial(_raise_if_bad_action, c, self.num_agents)
-            jax.debug.callback(bad_action, jnp.any(ids < 0), action)
+        ids = self._action_ids(action, device_checks)
         # 1. Time advances before simulating; the action sets targets on frame 0.
         time = state.time + 1 / c.policy_frequency
         vehicles = apply_meta_action(state.vehicles, self.controlled, ids, params, c)
@@ -309,13 +315,7 @@ class HighwayEnv(Env):
         crashed = vehicles.crashed[self.controlled]
         terminated = crashed | (params.offroad_terminal & ~on_road)
         time_up = time >= params.duration
-        mode = c.multi_agent_termination
-        episode_terminated = {
-            "agent_0": terminated[0],
-            "any": jnp.any(terminated),
-            "all": jnp.all(terminated),
-        }[mode]
-        truncated = time_up | (episode_terminated & ~terminated)
+        episode_terminated, truncated = episode_end(terminated, time_up, c)
         info = {
             "speed": vehicles.speed[self.controlled],
             "crashed": crashed,
@@ -330,6 +330,19 @@ class HighwayEnv(Env):
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
             info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
         return obs, state, reward, terminated, truncated, info
+
+
+def episode_end(terminated: Array, time_up: Array, config: EnvConfig) -> tuple[Array, Array]:
+    """(whether the episode terminated, per-agent truncated) from per-agent `terminated`
+    (num_agents,) and the time limit: the episode ends as `multi_agent_termination`
+    says (agent 0 as highway-env, any or all agents), and an agent that has not
+    terminated when it ends is truncated."""
+    episode_terminated = {
+        "agent_0": terminated[0],
+        "any": jnp.any(terminated),
+        "all": jnp.all(terminated),
+    }[config.multi_agent_termination]
+    return episode_terminated, time_up | (episode_terminated & ~terminated)
 
 
 def _top_level() -> bool:

@@ -4,7 +4,6 @@ path: every pair of the few tens of vehicles). Port of highway_env/envs/common/a
 AbstractEnv.step/_simulate and road/road.py::Road.act/step (highway-env 1.12.1).
 """
 
-import functools
 from typing import Any
 
 import jax
@@ -13,10 +12,9 @@ import numpy as np
 from flax import struct
 from jax import Array
 
-from jaxhighway.actions import action_ids
 from jaxhighway.collisions import handle_all_pairs
 from jaxhighway.constants import DIAGONAL, LENGTH, PERCEPTION_DISTANCE
-from jaxhighway.env import Env, _raise_if_bad_action
+from jaxhighway.env import Env, episode_end
 from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.lanes import LaneTable, closest_lane, local_angle, local_coordinates, on_lane
 from jaxhighway.network import RoadSpec
@@ -266,10 +264,7 @@ class NetworkEnv(Env):
     def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
-        ids = action_ids(action, c, self.num_agents)
-        if device_checks:
-            bad_action = functools.partial(_raise_if_bad_action, c, self.num_agents)
-            jax.debug.callback(bad_action, jnp.any(ids < 0), action)
+        ids = self._action_ids(action, device_checks)
         time = state.time + 1 / c.policy_frequency
         vehicles = apply_meta_action(
             state.vehicles, self.controlled, ids, params, c, params.lanes, self.topology,
@@ -282,12 +277,7 @@ class NetworkEnv(Env):
         reward = self.scenario.reward(components, params)
         terminated = self.scenario.terminated(self, vehicles, params)
         time_up = time >= params.duration
-        episode_terminated = {
-            "agent_0": terminated[0],
-            "any": jnp.any(terminated),
-            "all": jnp.all(terminated),
-        }[c.multi_agent_termination]
-        truncated = time_up | (episode_terminated & ~terminated)
+        episode_terminated, truncated = episode_end(terminated, time_up, c)
         controlled = self.controlled
         info = {
             "speed": vehicles.speed[controlled],

@@ -326,20 +326,32 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         offroad_terminal=jnp.asarray(bool(cfg["offroad_terminal"])),
         target_speeds=jnp.asarray(act["target_speeds"], f),
         speed_limit=scalar(30.0),
-        idm=IDMParams(
-            acc_max=scalar(6.0),
-            comfort_acc_max=scalar(3.0),
-            comfort_acc_min=scalar(-5.0),
-            distance_wanted=scalar(10.0),
-            time_wanted=scalar(1.5),
-            delta_range=jnp.asarray([3.5, 4.5], f),
-        ),
-        mobil=MOBILParams(
-            politeness=scalar(0.0),
-            lane_change_min_acc_gain=scalar(0.2),
-            lane_change_max_braking_imposed=scalar(2.0),
-            lane_change_delay=scalar(1.0),
-        ),
+        idm=idm_defaults(),
+        mobil=mobil_defaults(),
         policy_frequency=cfg["policy_frequency"],
     )
     return env_config, params
+
+
+def idm_defaults() -> IDMParams:
+    """IDMVehicle's class constants (vehicle/behavior.py), in the simulator's dtype."""
+    f = float_dtype()
+    return IDMParams(
+        acc_max=jnp.asarray(6.0, f),
+        comfort_acc_max=jnp.asarray(3.0, f),
+        comfort_acc_min=jnp.asarray(-5.0, f),
+        distance_wanted=jnp.asarray(10.0, f),
+        time_wanted=jnp.asarray(1.5, f),
+        delta_range=jnp.asarray([3.5, 4.5], f),
+    )
+
+
+def mobil_defaults() -> MOBILParams:
+    """IDMVehicle's MOBIL class constants (vehicle/behavior.py), in the simulator's dtype."""
+    f = float_dtype()
+    return MOBILParams(
+        politeness=jnp.asarray(0.0, f),
+        lane_change_min_acc_gain=jnp.asarray(0.2, f),
+        lane_change_max_braking_imposed=jnp.asarray(2.0, f),
+        lane_change_delay=jnp.asarray(1.0, f),
+    )

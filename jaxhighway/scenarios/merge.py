@@ -35,7 +35,13 @@ from jaxhighway.network import (
     StraightLane,
 )
 from jaxhighway.network_traffic import Obstacles
-from jaxhighway.params import EnvConfig, IDMParams, MOBILParams, action_config, interface_fields
+from jaxhighway.params import (
+    EnvConfig,
+    action_config,
+    idm_defaults,
+    interface_fields,
+    mobil_defaults,
+)
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -169,20 +175,8 @@ class MergeScenario:
             normalize_reward=jnp.asarray(True),
             target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
             duration=scalar(np.inf),
-            idm=IDMParams(
-                acc_max=scalar(6.0),
-                comfort_acc_max=scalar(3.0),
-                comfort_acc_min=scalar(-5.0),
-                distance_wanted=scalar(10.0),
-                time_wanted=scalar(1.5),
-                delta_range=jnp.asarray([3.5, 4.5], f),
-            ),
-            mobil=MOBILParams(
-                politeness=scalar(0.0),
-                lane_change_min_acc_gain=scalar(0.2),
-                lane_change_max_braking_imposed=scalar(2.0),
-                lane_change_delay=scalar(1.0),
-            ),
+            idm=idm_defaults(),
+            mobil=mobil_defaults(),
             spawn={"delta": scalar(IDM_DELTA)},
             policy_frequency=cfg["policy_frequency"],
             episode_step_cap=self.EPISODE_STEP_CAP,
