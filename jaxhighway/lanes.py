@@ -25,7 +25,6 @@ from jaxhighway.numerics import dot2, elementwise
 from jaxhighway.utils import divide, wrap_to_pi
 
 STRAIGHT, SINE, CIRCULAR = 0, 1, 2
-KIND_NAMES = {STRAIGHT: "StraightLane", SINE: "SineLane", CIRCULAR: "CircularLane"}
 
 
 @struct.dataclass

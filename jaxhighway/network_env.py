@@ -27,7 +27,6 @@ from jaxhighway.network_traffic import (
 from jaxhighway.numerics import dot2
 from jaxhighway.observations import kinematics_rows
 from jaxhighway.params import (
-    VECTOR_FIELDS,
     EnvConfig,
     IDMParams,
     MOBILParams,
@@ -90,7 +89,6 @@ class NetworkParams:
 
 
 NetworkParams.replace = _checked_replace
-assert "target_speeds" in VECTOR_FIELDS
 
 
 def is_on_road(lanes: LaneTable, position: Array, lane: Array, exact: bool = False) -> Array:

@@ -302,6 +302,11 @@ def next_lane(
     """
     rows = lanes.take(lane)
     s, _ = local_coordinates(rows, position, exact)
+    return _next_lane(lanes, topo, lane, rows, s, exact)
+
+
+def _next_lane(lanes, topo, lane, rows, s, exact) -> Array:
+    """`next_lane` from the lanes' rows and the vehicles' s on them."""
     projected = position_at(rows, s, jnp.zeros_like(s), exact)
     candidates = topo.next_lanes[lane]  # (..., C)
     cand = lanes.take(jnp.maximum(candidates, 0))
@@ -318,9 +323,9 @@ def follow_road(
 
     Source: highway_env/vehicle/controller.py::ControlledVehicle.follow_road
     """
-    s, _ = local_coordinates(lanes.take(target), position, exact)
-    past = after_end(lanes.take(target), s)
-    return jnp.where(past, next_lane(lanes, topo, target, position, exact), target)
+    rows = lanes.take(target)
+    s, _ = local_coordinates(rows, position, exact)
+    return jnp.where(after_end(rows, s), _next_lane(lanes, topo, target, rows, s, exact), target)
 
 
 def apply_meta_action(
