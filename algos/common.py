@@ -30,7 +30,9 @@ def env_config(config: Any) -> dict[str, Any]:
     """The highway-env config dict of an algorithm config (always multi-agent: obs and
     action have an agent axis, of size 1 with one controlled vehicle)."""
     cfg: dict[str, Any] = {
-        **jaxhighway.multi_agent_config(config.num_agents, vehicles_count(config)),
+        **jaxhighway.multi_agent_config(
+            config.num_agents, vehicles_count(config), config.resolved_env_id
+        ),
         "multi_agent_termination": config.multi_agent_termination,
     }
     if config.lanes_count is not None:

@@ -48,7 +48,17 @@ NAME = "dqn"
 class Config(RunConfig):
     """DQN on highway-fast-v0 (single agent), or IDQN on the multi-agent highway."""
 
-    env_id: Literal["highway-v0", "highway-fast-v0", "merge-v0", "merge-v1"] | None = None
+    env_id: (
+        Literal[
+            "highway-v0",
+            "highway-fast-v0",
+            "merge-v0",
+            "merge-v1",
+            "roundabout-v0",
+            "roundabout-v1",
+        ]
+        | None
+    ) = None
     """jaxhighway env id (None: highway-fast-v0, or highway-v0 with --multi-agent)."""
     multi_agent: bool = False
     """IDQN on the 3-controlled-vehicle setup (3 among 10 IDM vehicles, as train_ippo.py)."""

@@ -45,7 +45,9 @@ NAME = "ippo"
 class Config(RunConfig):
     """IPPO on multi-agent highway: K controlled vehicles share one policy."""
 
-    env_id: Literal["highway-v0", "highway-fast-v0", "merge-v0", "merge-v1"] = "highway-v0"
+    env_id: Literal[
+        "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "roundabout-v0", "roundabout-v1"
+    ] = "highway-v0"
     """jaxhighway env id (mirrors highway-env)."""
     controlled_vehicles: int = 3
     """Number of controlled vehicles (agents), all driven by the shared policy."""

@@ -119,16 +119,23 @@ MAX_LANES = 256
 MAX_FRAMES_PER_STEP = 1000
 
 
-def multi_agent_config(controlled_vehicles: int = 3, vehicles_count: int | None = 10) -> dict:
-    """highway-env config of K controlled vehicles with MultiAgentAction of
-    DiscreteMetaAction and MultiAgentObservation of Kinematics (defaults: the 3 + 10 setup).
-    `vehicles_count=None` leaves the traffic to the scenario (merge-v0 has no such key)."""
+def multi_agent_config(
+    controlled_vehicles: int = 3, vehicles_count: int | None = 10, env_id: str = "highway-v0"
+) -> dict:
+    """highway-env config of K controlled vehicles with MultiAgentAction and
+    MultiAgentObservation around `env_id`'s default action and observation (defaults: the
+    3 + 10 highway setup; roundabout-v0's wraps its absolute Kinematics and [0, 8, 16]
+    m/s speeds). `vehicles_count=None` leaves the traffic to the scenario (merge-v0 and
+    roundabout-v0 have no such key)."""
+    from jaxhighway.scenarios import scenario_of
+
+    defaults = scenario_of(env_id).default_config(env_id)
     config = {
         "controlled_vehicles": controlled_vehicles,
-        "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteMetaAction"}},
+        "action": {"type": "MultiAgentAction", "action_config": defaults["action"]},
         "observation": {
             "type": "MultiAgentObservation",
-            "observation_config": {"type": "Kinematics"},
+            "observation_config": defaults["observation"],
         },
     }
     if vehicles_count is not None:

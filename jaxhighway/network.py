@@ -171,6 +171,19 @@ class RoadSpec:
     def num_lanes(self) -> int:
         return len(self.names)
 
+    @property
+    def roads(self) -> tuple[tuple[str, str], ...]:
+        """(from, to) of every road, in graph order (a road's id is its index here)."""
+        return tuple(dict.fromkeys((f, t) for f, t, _ in self.names))
+
+    @property
+    def graph(self) -> dict[str, tuple[str, ...]]:
+        """{from node: its to nodes}, insertion-ordered as highway-env's graph."""
+        graph: dict[str, tuple[str, ...]] = {}
+        for f, t in self.roads:
+            graph[f] = (*graph.get(f, ()), t)
+        return graph
+
     def lane_id(self, index: LaneIndex) -> int:
         """Global lane id of highway-env's (from, to, id)."""
         return self.names.index((index[0], index[1], int(index[2])))

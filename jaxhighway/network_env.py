@@ -34,6 +34,7 @@ from jaxhighway.params import (
     steps_until,
     time_after,
 )
+from jaxhighway.routes import RouteTable, destination_direction
 from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
@@ -150,7 +151,8 @@ class NetworkEnv(Env):
     among IDM/MOBIL traffic and static obstacles.
 
     Observation, action, auto-reset, `checked` and `bit_exact` as `HighwayEnv`; reward,
-    termination and spawn from the scenario (see its module). Per-agent reward and
+    termination and spawn from the scenario (see its module), and the routes its vehicles
+    plan at reset (`route_table`, None where they drive without one). Per-agent reward and
     termination are the scenario's formulas about each controlled vehicle.
     """
 
@@ -162,8 +164,10 @@ class NetworkEnv(Env):
         spec: RoadSpec,
         checked: bool = False,
         bit_exact: bool = False,
+        route_table: RouteTable | None = None,
     ):
         self.scenario = scenario
+        self.route_table = route_table
         self.spec = spec
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
@@ -200,11 +204,16 @@ class NetworkEnv(Env):
         own = lanes.take(v.lane_index)
         s, r = local_coordinates(own, v.position, exact)
         direction = v.direction
+        intention = jnp.zeros((n, 2), f)
+        if c.observe_intentions and v.route is not None:
+            intention = destination_direction(
+                v.route, self.topology.road_lanes, lanes, v.position, exact
+            )
         vehicle_table = {
             "presence": jnp.ones(n, f), "x": v.position[:, 0], "y": v.position[:, 1],
             "vx": v.speed * direction[:, 0], "vy": v.speed * direction[:, 1],
             "heading": v.heading, "cos_h": direction[:, 0], "sin_h": direction[:, 1],
-            "cos_d": jnp.zeros(n, f), "sin_d": jnp.zeros(n, f), "long_off": s, "lat_off": r,
+            "cos_d": intention[:, 0], "sin_d": intention[:, 1], "long_off": s, "lat_off": r,
             "ang_off": local_angle(own, v.heading, s, exact),
         }  # fmt: skip
         ob_position = obstacles.position.astype(f)

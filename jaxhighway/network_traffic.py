@@ -33,6 +33,7 @@ from jaxhighway.lanes import (
     position_at,
 )
 from jaxhighway.network import RoadSpec
+from jaxhighway.routes import Route
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import not_zero
 
@@ -56,7 +57,11 @@ class RoadTopology:
 
     Attributes:
         left, right: (L,) side lanes.
-        road: (L,) road id of each lane (lanes on one road share it).
+        road: (L,) road id of each lane (`RoadSpec.roads` order).
+        lane_local: (L,) each lane's id on its road (highway-env's third index).
+        road_from, road_to: (D,) node ids of each road's ends.
+        road_lanes: (D, W) lane ids of each road.
+        road_count: (D,) number of lanes of each road.
         next_lanes: (L, C) candidate continuations (`RoadSpec.next_lanes`).
         search_lanes, search_offsets: (L, S) lanes searched for neighbours (static, NumPy)
             and the offset [m] added to their longitudinal coordinate (the lane itself
@@ -66,6 +71,11 @@ class RoadTopology:
     left: Array
     right: Array
     road: Array
+    lane_local: Array
+    road_from: Array
+    road_to: Array
+    road_lanes: Array
+    road_count: Array
     next_lanes: Array
     search_lanes: Array
     search_offsets: Array
@@ -78,13 +88,20 @@ def topology(spec: RoadSpec, connected_lanes: bool, dtype) -> RoadTopology:
         width = max(1, max(len(r) for r in rows))
         return np.array([list(r) + [fill] * (width - len(r)) for r in rows], dt)
 
-    road_of = {}
-    roads = np.array([road_of.setdefault(lanes, len(road_of)) for lanes in spec.road_lanes])
+    roads = spec.roads
+    road_of = {road: k for k, road in enumerate(roads)}
+    nodes = {node: k for k, node in enumerate(dict.fromkeys(n for road in roads for n in road))}
+    lanes_of = [[k for k, (f, t, _) in enumerate(spec.names) if (f, t) == road] for road in roads]
     search = spec.connected if connected_lanes else tuple(c[:1] for c in spec.connected)
     return RoadTopology(
         left=jnp.asarray(spec.left, jnp.int32),
         right=jnp.asarray(spec.right, jnp.int32),
-        road=jnp.asarray(roads, jnp.int32),
+        road=jnp.asarray([road_of[(f, t)] for f, t, _ in spec.names], jnp.int32),
+        lane_local=jnp.asarray([i for _, _, i in spec.names], jnp.int32),
+        road_from=jnp.asarray([nodes[f] for f, _ in roads], jnp.int32),
+        road_to=jnp.asarray([nodes[t] for _, t in roads], jnp.int32),
+        road_lanes=jnp.asarray(padded(lanes_of, -1, np.int32)),
+        road_count=jnp.asarray([len(lanes) for lanes in lanes_of], jnp.int32),
         next_lanes=jnp.asarray(padded(spec.next_lanes, -1, np.int32)),
         search_lanes=padded([[lane for lane, _ in c] for c in search], -1, np.int32),
         search_offsets=jnp.asarray(
@@ -268,11 +285,16 @@ def idm_accelerations(g: Geometry, delta: Array, front: Array, rear: Array, para
     )
 
 
-def mobil(me_front, rear_front, rear_me, side: int, params) -> Array:
+def mobil(me_front, rear_front, rear_me, side: int, params, planned=None, right_way=None):
     """Whether MOBIL recommends each vehicle's move to the lane of row `side` of the
     `idm_accelerations` (row 0 is the current lane).
 
-    Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil (no route)
+    Vehicles whose route head names a lane (`planned`, (N,) bool) skip the advantage
+    test: they move only towards that lane (`right_way`, (N,) bool: the sign of the move
+    equals the sign of the route's lane minus the target's) without braking harder than
+    the imposed limit themselves.
+
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.mobil
     """
     m = params.mobil
     new_following_a = rear_front[side]
@@ -288,44 +310,80 @@ def mobil(me_front, rear_front, rear_me, side: int, params) -> Array:
         + m.politeness
         * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
-    return safe & ~(jerk < m.lane_change_min_acc_gain)
+    advantage = ~(jerk < m.lane_change_min_acc_gain)
+    if planned is not None:
+        towards_plan = right_way & ~(self_pred_a < -m.lane_change_max_braking_imposed)
+        advantage = jnp.where(planned, towards_plan, advantage)
+    return safe & advantage
 
 
 def next_lane(
-    lanes: LaneTable, topo: RoadTopology, lane: Array, position: Array, exact: bool
-) -> Array:
-    """The lane to follow after `lane` (..., int), from positions (..., 2) [m]: among the
-    candidate continuations, the one closest (`distance`) to the vehicle projected on the
-    lane's centre, first on ties; `lane` itself where no road leaves its end.
+    lanes: LaneTable, topo: RoadTopology, lane: Array, position: Array, exact: bool,
+    route: Route | None = None,
+) -> tuple[Array, Route | None]:  # fmt: skip
+    """The lane to follow after `lane` (..., int), from positions (..., 2) [m], and the
+    route with its finished head popped.
 
-    Source: highway_env/road/road.py::RoadNetwork.next_lane (no route)
+    With a route whose head (after popping `lane`'s road) starts where `lane` ends: that
+    road, on the route's lane id or `lane`'s own where it has as many lanes, else on its
+    lane closest (`distance`) to the vehicle projected on `lane`'s centre. Otherwise the
+    closest of the candidate continuations, first on ties; `lane` itself where no road
+    leaves its end.
+
+    Source: highway_env/road/road.py::RoadNetwork.next_lane, next_lane_given_next_road
     """
     rows = lanes.take(lane)
     s, _ = local_coordinates(rows, position, exact)
-    return _next_lane(lanes, topo, lane, rows, s, exact)
+    return _next_lane(lanes, topo, lane, rows, s, exact, route)
 
 
-def _next_lane(lanes, topo, lane, rows, s, exact) -> Array:
+def _closest_of(lanes, candidates, point, exact) -> Array:
+    """The candidate lane (..., C; -1 padded) closest to `point` (..., 2), first on ties."""
+    cand = lanes.take(jnp.maximum(candidates, 0))
+    cs, cr = local_coordinates(cand, point[..., None, :], exact)
+    dist = jnp.where(candidates >= 0, distance(cand, cs, cr), jnp.inf)
+    return jnp.take_along_axis(candidates, first_argmin(dist)[..., None], -1)[..., 0]
+
+
+def _next_lane(lanes, topo, lane, rows, s, exact, route):
     """`next_lane` from the lanes' rows and the vehicles' s on them."""
     projected = position_at(rows, s, jnp.zeros_like(s), exact)
     candidates = topo.next_lanes[lane]  # (..., C)
-    cand = lanes.take(jnp.maximum(candidates, 0))
-    cs, cr = local_coordinates(cand, projected[..., None, :], exact)
-    dist = jnp.where(candidates >= 0, distance(cand, cs, cr), jnp.inf)
-    best = jnp.take_along_axis(candidates, first_argmin(dist)[..., None], -1)[..., 0]
-    return jnp.where(candidates[..., 0] >= 0, best, lane).astype(jnp.int32)
+    best = _closest_of(lanes, candidates, projected, exact)
+    free = jnp.where(candidates[..., 0] >= 0, best, lane).astype(jnp.int32)
+    if route is None:
+        return free, None
+    road = topo.road[lane]
+    head_road, _, nonempty = route.at_head()
+    route = route.replace(head=route.head + (nonempty & (head_road == road)).astype(jnp.int32))
+    next_road, next_id, nonempty = route.at_head()
+    next_road = jnp.maximum(next_road, 0)
+    follows = nonempty & (topo.road_from[next_road] == topo.road_to[road])
+    road_lanes = topo.road_lanes[next_road]  # (..., W)
+    local = jnp.where(next_id >= 0, next_id, topo.lane_local[lane])
+    local = jnp.clip(local, 0, road_lanes.shape[-1] - 1)
+    same_lane = jnp.take_along_axis(road_lanes, local[..., None], -1)[..., 0]
+    same_count = topo.road_count[next_road] == topo.road_count[road]
+    routed = jnp.where(same_count, same_lane, _closest_of(lanes, road_lanes, projected, exact))
+    return jnp.where(follows, routed, free).astype(jnp.int32), route
 
 
 def follow_road(
-    lanes: LaneTable, topo: RoadTopology, target: Array, position: Array, exact: bool
-) -> Array:
-    """Targets switched to their continuation once past their end (..., int).
+    lanes: LaneTable, topo: RoadTopology, target: Array, position: Array, exact: bool,
+    route: Route | None = None,
+) -> tuple[Array, Route | None]:  # fmt: skip
+    """Targets switched to their continuation once past their end (..., int), and the
+    routes popped where they were.
 
     Source: highway_env/vehicle/controller.py::ControlledVehicle.follow_road
     """
     rows = lanes.take(target)
     s, _ = local_coordinates(rows, position, exact)
-    return jnp.where(after_end(rows, s), _next_lane(lanes, topo, target, rows, s, exact), target)
+    ended = after_end(rows, s)
+    new, popped = _next_lane(lanes, topo, target, rows, s, exact, route)
+    if route is not None:
+        route = route.replace(head=jnp.where(ended, popped.head, route.head))
+    return jnp.where(ended, new, target), route
 
 
 def apply_meta_action(
@@ -341,7 +399,9 @@ def apply_meta_action(
     meta = meta_actions(action, config)
     v = speed_targets(v, controlled, meta, params, config)
     position = v.position[controlled]
-    target = follow_road(lanes, topo, v.target_lane_index[controlled], position, exact)
+    route = None if v.route is None else jax.tree.map(lambda a: a[controlled], v.route)
+    target, route = follow_road(lanes, topo, v.target_lane_index[controlled], position, exact,
+                                route)  # fmt: skip
     left, right = topo.left[target], topo.right[target]
     side = jnp.where(meta == LANE_RIGHT, right, jnp.where(meta == LANE_LEFT, left, -1))
     candidate = jnp.where(side >= 0, side, target)
@@ -349,7 +409,10 @@ def apply_meta_action(
     s, r = local_coordinates(rows, position, exact)
     change = ((meta == LANE_LEFT) | (meta == LANE_RIGHT)) & is_reachable_from(rows, s, r)
     target = jnp.where(change, candidate, target)
-    return v.replace(target_lane_index=v.target_lane_index.at[controlled].set(target))
+    if route is not None:
+        route = v.route.replace(head=v.route.head.at[controlled].set(route.head))
+    return v.replace(target_lane_index=v.target_lane_index.at[controlled].set(target),
+                     route=route)  # fmt: skip
 
 
 def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array:
@@ -399,7 +462,14 @@ def act(
     acting = ~v.is_controlled & ~v.crashed
     follows = v.is_controlled | acting
     old_target = v.target_lane_index
-    target = jnp.where(follows, follow_road(lanes, topo, old_target, v.position, exact), old_target)
+    route = v.route
+    followed, popped = follow_road(lanes, topo, old_target, v.position, exact, route)
+    target = jnp.where(follows, followed, old_target)
+    planned = right_way = None
+    if route is not None:
+        route = route.replace(head=jnp.where(follows, popped.head, route.head))
+        _, route_id, nonempty = route.at_head()
+        planned = nonempty & (route_id >= 0)
     lane = v.lane_index
     mid_change = acting & (lane != target)
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
@@ -415,7 +485,10 @@ def act(
         reachable = ~lanes.forbidden[c] & (jnp.abs(r) <= 2 * lanes.width[c])
         reachable = reachable & (s >= 0) & (s < lanes.length[c] + VEHICLE_LENGTH_MARGIN)
         change = fire & (candidate >= 0) & reachable & ~(jnp.abs(v.speed) < 1)
-        change = change & mobil(me_front, rear_front, rear_me, side, params)
+        if route is not None:
+            target_id = topo.lane_local[target]
+            right_way = jnp.sign(topo.lane_local[c] - target_id) == jnp.sign(route_id - target_id)
+        change = change & mobil(me_front, rear_front, rear_me, side, params, planned, right_way)
         target = jnp.where(change, candidate, target)
 
     check = mid_change & (topo.road[lane] == topo.road[target])
@@ -433,5 +506,5 @@ def act(
     acc = jnp.where(lane != target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
     acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), acc)
-    new = v.replace(target_lane_index=target.astype(jnp.int32), timer=timer)
+    new = v.replace(target_lane_index=target.astype(jnp.int32), timer=timer, route=route)
     return new, tan_steering, acc

@@ -4,6 +4,8 @@ Lane indices are lane ids on the single straight segment ("0", "1", k): lane k i
 at y = 4k, lane 0 is the leftmost (smallest y).
 """
 
+from typing import Any
+
 import chex
 import jax.numpy as jnp
 from flax import struct
@@ -29,6 +31,8 @@ class Vehicles:
         has_impact: (num_vehicles,) bool, whether `impact` is pending.
         check_collisions: (num_vehicles,) bool.
         is_controlled: (num_vehicles,) bool, MDPVehicle (True) or IDMVehicle (False).
+        route: the planned routes (`jaxhighway.routes.Route`), or None on roads where
+            no vehicle has one (the highway, merge).
     """
 
     position: Array
@@ -45,6 +49,7 @@ class Vehicles:
     has_impact: Array
     check_collisions: Array
     is_controlled: Array
+    route: Any = None
 
     @property
     def direction(self) -> Array:

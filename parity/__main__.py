@@ -8,6 +8,7 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --config my_config.json --env-id highway-v0 --seeds 50
     python -m parity --bit-exact --seeds 200
     python -m parity --suite merge-v0 merge-v1 --policy random lanes --seeds 200
+    python -m parity --suite roundabout-v0 roundabout-v1 --bit-exact --seeds 200
 
 With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
 and the table's errors should all read 0.
@@ -60,6 +61,8 @@ SUITE = {
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),
+    "roundabout-v0": ("roundabout-v0", {}),
+    "roundabout-v1": ("roundabout-v1", {}),
 }
 
 

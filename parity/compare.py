@@ -24,4 +24,16 @@ def compare_vehicles(
         a, b = np.asarray(getattr(ours, field)), np.asarray(getattr(ref, field))
         for slot in np.nonzero(a != b)[0][:3]:
             mismatches.append(f"step {step}, slot {slot}, {field}: {a[slot]} vs {b[slot]}")
+    if ours.route is not None and ref.route is not None:
+        for slot in range(np.asarray(ours.speed).shape[0]):
+            a, b = _remaining(ours.route, slot), _remaining(ref.route, slot)
+            if a != b:
+                mismatches.append(f"step {step}, slot {slot}, route: {a} vs {b}")
     return errors, over, mismatches
+
+
+def _remaining(route, slot: int) -> list[tuple[int, int]]:
+    """(road, lane id) of the elements of a vehicle's route not yet popped."""
+    roads, ids = np.asarray(route.roads[slot]), np.asarray(route.lane_ids[slot])
+    head = int(route.head[slot])
+    return [(int(r), int(i)) for r, i in zip(roads[head:], ids[head:], strict=True) if r >= 0]

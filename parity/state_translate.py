@@ -8,6 +8,7 @@ import numpy as np
 import jaxhighway
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams
+from jaxhighway.routes import Route, route_from_lists
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -16,6 +17,8 @@ HIGHWAY_ENV_IDS = {
     "HighwayEnvFast": "highway-fast-v0",
     "MergeEnv": "merge-v0",
     "ConnectedLaneMergeEnv": "merge-v1",
+    "RoundaboutEnv": "roundabout-v0",
+    "ConnectedLaneRoundaboutEnv": "roundabout-v1",
 }
 
 
@@ -42,8 +45,10 @@ def lane_ids(hw_env: Any) -> dict[tuple, int]:
     return {name: k for k, name in enumerate(names)}
 
 
-def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
-    """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree."""
+def vehicles_from_highway_env(hw_env: Any, route_length: int | None = None) -> Vehicles:
+    """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree; with their
+    routes (padded to `route_length` elements, default the longest) where some vehicle
+    has one."""
     from highway_env.vehicle.controller import MDPVehicle
 
     u = hw_env.unwrapped
@@ -77,14 +82,25 @@ def vehicles_from_highway_env(hw_env: Any) -> Vehicles:
         has_impact=arr([v.impact is not None for v in rows], bool),
         check_collisions=arr([v.check_collisions for v in rows], bool),
         is_controlled=arr([id(v) in controlled for v in rows], bool),
+        route=_routes(hw_env, route_length),
     )
 
 
-def state_from_highway_env(hw_env: Any) -> EnvState:
+def _routes(hw_env: Any, length: int | None) -> Route | None:
+    """The vehicles' routes, or None where no vehicle of the road has one."""
+    u = hw_env.unwrapped
+    routes = [list(getattr(v, "route", None) or []) for v in u.road.vehicles]
+    if not any(routes):
+        return None
+    roads = tuple(dict.fromkeys((f, t) for f, t, _ in lane_ids(hw_env)))
+    return route_from_lists(roads, routes, length or max(len(r) for r in routes))
+
+
+def state_from_highway_env(hw_env: Any, route_length: int | None = None) -> EnvState:
     """The `EnvState` of a highway-env env (vehicles in `road.vehicles` order, time, steps)."""
     u = hw_env.unwrapped
     return EnvState(
-        vehicles=vehicles_from_highway_env(hw_env),
+        vehicles=vehicles_from_highway_env(hw_env, route_length),
         time=jnp.asarray(u.time, float_dtype()),
         steps=jnp.asarray(u.steps, jnp.int32),
     )
@@ -163,4 +179,6 @@ def from_highway_env(
     slots = [u.road.vehicles.index(v) for v in u.controlled_vehicles]
     if tuple(slots) != tuple(env.controlled):
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")
-    return env, behaviour_params(hw_env, params), state_from_highway_env(hw_env)
+    table = getattr(env, "route_table", None)
+    length = None if table is None else table.roads.shape[-1]
+    return env, behaviour_params(hw_env, params), state_from_highway_env(hw_env, length)

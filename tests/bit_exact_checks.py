@@ -33,6 +33,9 @@ KNIFE_EDGES = [
     ("merge-v0", {}, 5),
     ("merge-v0", {}, 27),
     ("merge-v1", {}, 5),
+    # roundabout: the ego stops (target speed 0) and its saturated slip angle flips sign.
+    ("roundabout-v0", {}, 2),
+    ("roundabout-v1", {}, 9),
 ]
 
 

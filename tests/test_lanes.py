@@ -114,8 +114,8 @@ def test_closest_and_next_lane_equal_highway_env(x64):
         k = spec.lane_id(name)
         expected = [spec.lane_id(hw_net.next_lane(name, position=p)) for p in near_end]
         ids = jnp.full(len(near_end), k)
-        np.testing.assert_array_equal(np.asarray(next_lane(table, topo, ids, near_end, False)),
+        np.testing.assert_array_equal(np.asarray(next_lane(table, topo, ids, near_end, False)[0]),
                                       expected)  # fmt: skip
-        past = np.asarray(follow_road(table, topo, ids, near_end, False))
+        past = np.asarray(follow_road(table, topo, ids, near_end, False)[0])
         assert np.all(past == np.where([hw_net.get_lane(name).after_end(p) for p in near_end],
                                        expected, k))  # fmt: skip

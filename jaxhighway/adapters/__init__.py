@@ -23,6 +23,8 @@ GYMNASIUM_IDS = {
     "jaxhighway/highway-fast-v0": "highway-fast-v0",
     "jaxhighway/merge-v0": "merge-v0",
     "jaxhighway/merge-v1": "merge-v1",
+    "jaxhighway/roundabout-v0": "roundabout-v0",
+    "jaxhighway/roundabout-v1": "roundabout-v1",
 }
 
 _LAZY = {

@@ -8,8 +8,9 @@ of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `term
 
 from jaxhighway.scenarios.highway import HIGHWAY
 from jaxhighway.scenarios.merge import MERGE
+from jaxhighway.scenarios.roundabout import ROUNDABOUT
 
-SCENARIOS = (HIGHWAY, MERGE)
+SCENARIOS = (HIGHWAY, MERGE, ROUNDABOUT)
 ENV_IDS = tuple(env_id for scenario in SCENARIOS for env_id in scenario.ids)
 
 

@@ -23,8 +23,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int
-from jaxhighway.controller import speed_to_index
-from jaxhighway.lanes import closest_lane, position_at
 from jaxhighway.network import (
     CONTINUOUS_LINE,
     DEFAULT_WIDTH,
@@ -42,6 +40,7 @@ from jaxhighway.params import (
     interface_fields,
     mobil_defaults,
 )
+from jaxhighway.scenarios.placement import place_vehicles
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -228,32 +227,10 @@ class MergeScenario:
         speed = jnp.concatenate(
             [jnp.full(k, EGO_SPEED, f), traffic_speed.astype(f), jnp.asarray([MERGER_SPEED], f)]
         )
-        rows = params.lanes.take(spawn_lane)
-        position = position_at(rows, s, jnp.zeros_like(s), env.bit_exact)
-        heading = jnp.zeros_like(s)
-        lane = closest_lane(params.lanes, position, heading, env.bit_exact)
-        n = speed.shape[0]
-        is_controlled = jnp.arange(n) < k
-        mdp_index = speed_to_index(speed, params.target_speeds)
-        target_speed = jnp.where(is_controlled, params.target_speeds[mdp_index], speed)
-        target_speed = target_speed.at[n - 1].set(MERGER_TARGET)
-        timer = jnp.mod((position[:, 0] + position[:, 1]) * jnp.pi, params.mobil.lane_change_delay)
-        return Vehicles(
-            position=position,
-            heading=heading,
-            speed=speed,
-            lane_index=lane,
-            target_lane_index=lane,
-            target_speed=target_speed.astype(f),
-            speed_index=jnp.where(is_controlled, mdp_index, 0).astype(jnp.int32),
-            timer=jnp.where(is_controlled, 0.0, timer).astype(f),
-            delta=jnp.where(is_controlled, 0.0, params.spawn["delta"]).astype(f),
-            crashed=jnp.zeros(n, bool),
-            impact=jnp.zeros((n, 2), f),
-            has_impact=jnp.zeros(n, bool),
-            check_collisions=jnp.ones(n, bool),
-            is_controlled=is_controlled,
-        )
+        target_speed = speed.at[-1].set(MERGER_TARGET)
+        heading = jnp.zeros_like(s)  # highway-env's constructors' default
+        delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
+        return place_vehicles(env, params, spawn_lane, s, speed, heading, target_speed, delta)
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.
