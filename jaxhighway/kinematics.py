@@ -63,7 +63,7 @@ def step_kinematics(
     lanes_count: int,
     direction: Array,
     exact: bool = False,
-    closest_lane: Callable[[Array, Array], Array] | None = None,
+    closest_lane: Callable[[Array, Array], Array] | None | bool = None,
 ) -> Vehicles:
     """One explicit-Euler step of every vehicle, then pending impacts and the lane update.
 
@@ -77,7 +77,8 @@ def step_kinematics(
         direction: (num_vehicles, 2) (cos, sin) of the current heading.
         exact: NumPy's transcendentals (see `jaxhighway.numerics`).
         closest_lane: (position, heading) -> lane ids of a road network; None for the
-            straight road of `lanes_count` lanes.
+            straight road of `lanes_count` lanes; False to leave the lane ids to the
+            caller.
 
     Returns:
         The stepped vehicles (timer not included; see `step_timers`).
@@ -106,14 +107,18 @@ def step_kinematics(
     crashed = v.crashed | v.has_impact
     heading = v.heading + divide(v.speed * sin_beta, LENGTH / 2) * dt
     speed = v.speed + acceleration * dt
-    return v.replace(
+    v = v.replace(
         position=position,
         heading=heading,
         speed=speed,
         crashed=crashed,
         impact=jnp.zeros_like(v.impact),
         has_impact=jnp.zeros_like(v.has_impact),
+    )
+    if closest_lane is False:
+        return v
+    return v.replace(
         lane_index=closest_lane_index(position, heading, lanes_count, exact)
         if closest_lane is None
-        else closest_lane(position, heading),
+        else closest_lane(position, heading)
     )

@@ -25,6 +25,7 @@ from jaxhighway.numerics import dot2, elementwise
 from jaxhighway.utils import divide, wrap_to_pi
 
 STRAIGHT, SINE, CIRCULAR = 0, 1, 2
+STATIC_FIELDS = ("kinds", "lane_kinds", "centre_groups")
 
 
 @struct.dataclass
@@ -48,6 +49,10 @@ class LaneTable:
         forbidden: bool, not reachable by lane changes.
         kinds: static tuple of the kinds present in the road (or in these rows).
         lane_kinds: static kind of each lane of the table (empty for gathered rows).
+        centre_groups: static, for each lane of the table, the first circular lane with
+            the same centre (-1 for other kinds; empty for gathered rows): positions are
+            located once per centre (one arctan2 and norm for a whole roundabout).
+            Centres must stay equal within a group (`check_centre_groups`).
     """
 
     kind: Array
@@ -66,6 +71,7 @@ class LaneTable:
     forbidden: Array
     kinds: tuple[int, ...] = struct.field(pytree_node=False, default=(STRAIGHT,))
     lane_kinds: tuple[int, ...] = struct.field(pytree_node=False, default=())
+    centre_groups: tuple[int, ...] = struct.field(pytree_node=False, default=())
 
     @property
     def num_lanes(self) -> int:
@@ -91,15 +97,27 @@ class LaneTable:
         out["forbidden"] = self.forbidden[lane]
         return LaneTable(**out, kinds=self.kinds)
 
+    def check_centre_groups(self) -> None:
+        """Raise if circular lanes grouped as concentric (`centre_groups`) have different
+        centres (a table edited after `table_from_rows`); no check on traced values."""
+        if isinstance(self.start, jax.core.Tracer) or not self.centre_groups:
+            return
+        start = np.asarray(self.start)
+        for lane, first in enumerate(self.centre_groups):
+            if first >= 0 and not np.array_equal(start[lane], start[first]):
+                raise ValueError(
+                    f"circular lanes {first} and {lane} were concentric when the lane table "
+                    "was built and no longer are; rebuild it with table_from_rows"
+                )
+
     def of_kind(self, kind: int) -> tuple[np.ndarray, "LaneTable"]:
         """(lane ids, their rows) of the lanes of one kind, with only that kind's branch."""
         ids = np.array([k for k, lk in enumerate(self.lane_kinds) if lk == kind], np.int32)
         rows = jax.tree.map(lambda a: a[ids], self)
-        return ids, rows.replace(kinds=(kind,), lane_kinds=(kind,) * len(ids))
+        return ids, rows.replace(kinds=(kind,), lane_kinds=(kind,) * len(ids), centre_groups=())
 
     def _fields(self) -> dict[str, Array]:
-        return {f: getattr(self, f) for f in self.__dataclass_fields__
-                if f not in ("kinds", "lane_kinds")}  # fmt: skip
+        return {f: getattr(self, f) for f in self.__dataclass_fields__ if f not in STATIC_FIELDS}
 
     def lanes_axis(self, ndim: int) -> "LaneTable":
         """The table broadcast against (..., L) queries with `ndim` leading axes."""
@@ -152,13 +170,22 @@ def local_coordinates(lane: LaneTable, position: Array, exact: bool = False) -> 
         if SINE in kinds:
             out_s[SINE], out_r[SINE] = s, r - _sine_offset(lane, s, exact)
     if CIRCULAR in kinds:
-        phi = elementwise(lambda xp, y, x: xp.arctan2(y, x), delta[..., 1], delta[..., 0],
-                          exact=exact)  # fmt: skip
-        phi = lane.heading + wrap_to_pi(phi - lane.heading, exact)
-        distance = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
-        out_s[CIRCULAR] = lane.clockwise * (phi - lane.heading) * lane.radius
-        out_r[CIRCULAR] = lane.clockwise * (lane.radius - distance)
+        out_s[CIRCULAR], out_r[CIRCULAR] = _on_circle(lane, *_polar(delta, exact), exact)
     return _select(lane.kind, kinds, out_s), _select(lane.kind, kinds, out_r)
+
+
+def _polar(delta: Array, exact: bool) -> tuple[Array, Array]:
+    """(arctan2, norm) of offsets (..., 2) from a circle's centre."""
+    phi = elementwise(lambda xp, y, x: xp.arctan2(y, x), delta[..., 1], delta[..., 0], exact=exact)
+    return phi, jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
+
+
+def _on_circle(lane: LaneTable, phi: Array, distance: Array, exact: bool):
+    """(s, r) on circular lanes from a point's polar coordinates about their centre."""
+    phi = lane.heading + wrap_to_pi(phi - lane.heading, exact)
+    return lane.clockwise * (phi - lane.heading) * lane.radius, lane.clockwise * (
+        lane.radius - distance
+    )
 
 
 def position_at(lane: LaneTable, s: Array, r: Array, exact: bool = False) -> Array:
@@ -263,30 +290,54 @@ def closest_lane(table: LaneTable, position: Array, heading: Array, exact: bool 
     Source: highway_env/road/road.py::RoadNetwork.get_closest_lane_index and
     road/lane.py::AbstractLane.distance_with_heading
     """
-
-    def distance_with_heading(lanes, s, r):
-        angle = jnp.abs(local_angle(lanes, heading[..., None], s, exact))
-        return distance(lanes, s, r) + 1.0 * angle
-
-    d = on_every_lane(table, position, distance_with_heading, exact)
-    return first_argmin(d)
+    s, r = on_every_lane(table, position, exact)
+    return closest_lane_from(table, s, r, heading, exact)
 
 
-def on_every_lane(table: LaneTable, position: Array, fn=None, exact: bool = False):
-    """`fn(lanes, s, r)` of positions (..., 2) on every lane of the table, (..., L) (or
-    (s, r) if `fn` is None), each kind's branch evaluated on its own lanes only (sine
-    lanes need a sin and an arctan, circular ones an arctan2)."""
+def closest_lane_from(table: LaneTable, s: Array, r: Array, heading: Array, exact: bool = False):
+    """`closest_lane` from the positions' `on_every_lane` coordinates s, r (..., L) [m]."""
+    columns = {}
+    for kind in table.kinds:
+        ids, rows = table.of_kind(kind)
+        lanes = rows.lanes_axis(heading.ndim)
+        s_k, r_k = s[..., ids], r[..., ids]
+        angle = jnp.abs(local_angle(lanes, heading[..., None], s_k, exact))
+        d = distance(lanes, s_k, r_k) + 1.0 * angle
+        for k, lane in enumerate(ids):
+            columns[int(lane)] = d[..., k]
+    return first_argmin(jnp.stack([columns[lane] for lane in range(table.num_lanes)], -1))
+
+
+def on_every_lane(table: LaneTable, position: Array, exact: bool = False) -> tuple[Array, Array]:
+    """Local coordinates (s, r) (..., L) [m] of positions (..., 2) on every lane of the
+    table, each kind's branch evaluated on its own lanes only (sine lanes need a sin,
+    circular ones an arctan2 and a norm, once per centre)."""
     columns = {}
     for kind in table.kinds:
         ids, rows = table.of_kind(kind)
         lanes = rows.lanes_axis(position.ndim - 1)
-        s, r = local_coordinates(lanes, position[..., None, :], exact)
-        out = (s, r) if fn is None else (fn(lanes, s, r),)
+        if kind == CIRCULAR and table.centre_groups:
+            s, r = _on_concentric(table, ids, lanes, position, exact)
+        else:
+            s, r = local_coordinates(lanes, position[..., None, :], exact)
         for k, lane in enumerate(ids):
-            columns[int(lane)] = tuple(o[..., k] for o in out)
-    stacked = [jnp.stack([columns[lane][i] for lane in range(table.num_lanes)], -1)
-               for i in range(1 if fn is not None else 2)]  # fmt: skip
-    return stacked[0] if fn is not None else tuple(stacked)
+            columns[int(lane)] = (s[..., k], r[..., k])
+    lanes = range(table.num_lanes)
+    return tuple(jnp.stack([columns[lane][i] for lane in lanes], -1) for i in range(2))
+
+
+def _on_concentric(table, ids, lanes, position, exact):
+    """`local_coordinates` on the circular lanes `ids` (rows `lanes`), locating the
+    positions once per group of concentric lanes (`centre_groups`)."""
+    groups = [table.centre_groups[int(lane)] for lane in ids]
+    firsts = sorted(set(groups))
+    centres = table.start[np.array(firsts)]  # (G, 2)
+    if exact:
+        centres = jax.lax.optimization_barrier(centres)
+    phi, distance = _polar(position[..., None, :] - centres, exact)  # (..., G)
+    column = np.array([firsts.index(g) for g in groups])
+    lanes = _opaque(lanes, exact)
+    return _on_circle(lanes, phi[..., column], distance[..., column], exact)
 
 
 def first_argmin(values: Array) -> Array:
@@ -305,7 +356,7 @@ def first_argmin(values: Array) -> Array:
 
 def table_from_rows(rows: list[dict], dtype) -> LaneTable:
     """A `LaneTable` from per-lane dicts of its fields (host side)."""
-    fields = [f for f in LaneTable.__dataclass_fields__ if f not in ("kinds", "lane_kinds")]
+    fields = [f for f in LaneTable.__dataclass_fields__ if f not in STATIC_FIELDS]
     arrays = {}
     for name in fields:
         values = np.asarray([row[name] for row in rows])
@@ -316,4 +367,10 @@ def table_from_rows(rows: list[dict], dtype) -> LaneTable:
         else:
             arrays[name] = jnp.asarray(values, dtype)
     lane_kinds = tuple(int(row["kind"]) for row in rows)
-    return LaneTable(**arrays, kinds=tuple(sorted(set(lane_kinds))), lane_kinds=lane_kinds)
+    groups = []
+    for lane, row in enumerate(rows):
+        same = [k for k in range(lane + 1) if lane_kinds[k] == CIRCULAR
+                and np.array_equal(rows[k]["start"], row["start"])]  # fmt: skip
+        groups.append(same[0] if lane_kinds[lane] == CIRCULAR else -1)
+    return LaneTable(**arrays, kinds=tuple(sorted(set(lane_kinds))), lane_kinds=lane_kinds,
+                     centre_groups=tuple(groups))  # fmt: skip

@@ -16,7 +16,14 @@ from jaxhighway.collisions import handle_all_pairs
 from jaxhighway.constants import DIAGONAL, LENGTH, PERCEPTION_DISTANCE
 from jaxhighway.env import Env, episode_end
 from jaxhighway.kinematics import heading_direction, step_kinematics
-from jaxhighway.lanes import LaneTable, closest_lane, local_angle, local_coordinates, on_lane
+from jaxhighway.lanes import (
+    LaneTable,
+    closest_lane_from,
+    local_angle,
+    local_coordinates,
+    on_every_lane,
+    on_lane,
+)
 from jaxhighway.network import RoadSpec
 from jaxhighway.network_traffic import (
     Obstacles,
@@ -247,25 +254,31 @@ class NetworkEnv(Env):
     def _frames(self, vehicles: Vehicles, params: NetworkParams) -> Vehicles:
         c, exact = self.env_config, self.bit_exact
         dt = c.dt
-        lanes, topo = params.lanes, self.topology
-
-        def closest(position, heading):
-            return closest_lane(lanes, position, heading, exact)
+        lanes, topo, obstacles = params.lanes, self.topology, params.obstacles
+        f = vehicles.speed.dtype
+        # Every lane's coordinates of the obstacles (fixed) and of the vehicles (from each
+        # frame's lane update, reused by the next frame's decisions).
+        obstacle_s, obstacle_r = on_every_lane(lanes, obstacles.position.astype(f), exact)
 
         def frame(carry, _):
-            v, direction = carry
+            v, direction, s, r = carry
+            coordinates = (jnp.concatenate([s, obstacle_s]), jnp.concatenate([r, obstacle_r]))
             # road.act(): every vehicle decides (controlled ones follow their targets).
-            v, tan_steering, acc = act(v, params.obstacles, params, lanes, topo, direction, exact)
-            # road.step(dt): IDM timers, kinematics, then collisions.
+            v, tan_steering, acc = act(v, obstacles, params, lanes, topo, direction, exact,
+                                       coordinates)  # fmt: skip
+            # road.step(dt): IDM timers, kinematics and lanes, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest)
+            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest_lane=False)
+            s, r = on_every_lane(lanes, v.position, exact)
+            v = v.replace(lane_index=closest_lane_from(lanes, s, r, v.heading, exact))
             direction = heading_direction(v.heading, exact)
             v = handle_all_pairs(v, dt, exact, direction)
-            v = handle_obstacle_collisions(v, params.obstacles, dt, direction, exact)
-            return (v, direction), None
+            v = handle_obstacle_collisions(v, obstacles, dt, direction, exact)
+            return (v, direction, s, r), None
 
-        carry = (vehicles, heading_direction(vehicles.heading, exact))
-        (vehicles, _), _ = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        s, r = on_every_lane(lanes, vehicles.position, exact)
+        carry = (vehicles, heading_direction(vehicles.heading, exact), s, r)
+        (vehicles, *_), _ = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles
 
     def _step_env(self, key, state, action, params, device_checks: bool):

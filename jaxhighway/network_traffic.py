@@ -147,8 +147,11 @@ def geometry(
     topo: RoadTopology,
     direction: Array,
     exact: bool,
+    coordinates: tuple[Array, Array] | None = None,
 ) -> Geometry:
-    """`Geometry` of the current state; `direction`: (N, 2) (cos, sin) of the headings.
+    """`Geometry` of the current state; `direction`: (N, 2) (cos, sin) of the headings;
+    `coordinates`: every object's `on_every_lane` (s, r), (O, L) each, where the caller
+    has them (the frame loop carries the vehicles' from their lane update).
 
     Every object's local coordinates on every lane are computed once (L x O), and each
     query below gathers rows of them: cheaper than coordinates per (query, object).
@@ -158,8 +161,9 @@ def geometry(
     f = v.speed.dtype
     obstacle_direction = jnp.stack([jnp.cos(obstacles.heading), jnp.sin(obstacles.heading)], -1)
     position = jnp.concatenate([v.position, obstacles.position.astype(f)])
-    s, r = on_every_lane(lanes, position, exact=exact)  # (O, L)
-    s, r = s.T, r.T  # (L, O)
+    if coordinates is None:
+        coordinates = on_every_lane(lanes, position, exact)  # (O, L)
+    s, r = coordinates[0].T, coordinates[1].T  # (L, O)
     rows = jax.tree.map(lambda a: a[:, None] if a.ndim == 1 else a[:, None, :], lanes)
     on = on_lane(rows, s, r, margin=1.0)
     search = np.asarray(topo.search_lanes)
@@ -443,7 +447,7 @@ def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array
 
 def act(
     v: Vehicles, obstacles: Obstacles, params, lanes: LaneTable, topo: RoadTopology,
-    direction: Array, exact: bool,
+    direction: Array, exact: bool, coordinates: tuple[Array, Array] | None = None,
 ) -> tuple[Vehicles, Array, Array]:  # fmt: skip
     """Every vehicle's `act()` of one frame, in `road.vehicles` order.
 
@@ -452,13 +456,15 @@ def act(
     the right lane with MOBIL; then IDM on the current lane (and the target lane while
     changing).
 
+    `coordinates`: as `geometry`'s.
+
     Returns:
         (vehicles with new targets and timers, tan of the steering angle (N,),
         acceleration (N,) [m/s2]).
     """
     n = v.speed.shape[0]
     slots = jnp.arange(n, dtype=jnp.int32)
-    g = geometry(v, obstacles, lanes, topo, direction, exact)
+    g = geometry(v, obstacles, lanes, topo, direction, exact, coordinates)
     acting = ~v.is_controlled & ~v.crashed
     follows = v.is_controlled | acting
     old_target = v.target_lane_index

@@ -219,6 +219,8 @@ def _checked_replace(self, **updates):
         updates["duration"] = self.time_after(updates.pop("max_steps_in_episode"))
     cast = {}
     for name, value in updates.items():
+        if name == "lanes":
+            value.check_centre_groups()
         old = getattr(self, name)
         if name not in {f.name for f in dataclasses.fields(self)} or not hasattr(old, "dtype"):
             cast[name] = value  # nested params and static fields: as given
