@@ -26,7 +26,7 @@ Differences from PureJaxRL:
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import Any, Literal, NamedTuple
+from typing import Any, NamedTuple
 
 import flashbax as fbx
 import flax.linen as nn
@@ -38,7 +38,7 @@ import tyro
 from flax.training.train_state import TrainState
 
 import jaxhighway
-from algos.common import RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
 from jaxhighway.config import resolve_config
 
 NAME = "dqn"
@@ -48,17 +48,7 @@ NAME = "dqn"
 class Config(RunConfig):
     """DQN on highway-fast-v0 (single agent), or IDQN on the multi-agent highway."""
 
-    env_id: (
-        Literal[
-            "highway-v0",
-            "highway-fast-v0",
-            "merge-v0",
-            "merge-v1",
-            "roundabout-v0",
-            "roundabout-v1",
-        ]
-        | None
-    ) = None
+    env_id: EnvId | None = None
     """jaxhighway env id (None: highway-fast-v0, or highway-v0 with --multi-agent)."""
     multi_agent: bool = False
     """IDQN on the 3-controlled-vehicle setup (3 among 10 IDM vehicles, as train_ippo.py)."""

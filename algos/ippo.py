@@ -36,7 +36,7 @@ from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 
 import jaxhighway
-from algos.common import RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
 
 NAME = "ippo"
 
@@ -45,9 +45,7 @@ NAME = "ippo"
 class Config(RunConfig):
     """IPPO on multi-agent highway: K controlled vehicles share one policy."""
 
-    env_id: Literal[
-        "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "roundabout-v0", "roundabout-v1"
-    ] = "highway-v0"
+    env_id: EnvId = "highway-v0"
     """jaxhighway env id (mirrors highway-env)."""
     controlled_vehicles: int = 3
     """Number of controlled vehicles (agents), all driven by the shared policy."""

@@ -22,7 +22,7 @@ the jaxhighway/peer ratios at 1024 envs. The targets for highway-v0 are at least
 
 The setups are the rows of ``ENV_CASES``; without ``--cases`` the three highway
 ones run (highway-v0, highway-fast-v0, multi-agent), ``--cases merge-v0`` (or
-merge-v1, roundabout-v0, roundabout-v1) picks a road-network scenario.
+merge-v1, roundabout-v0, roundabout-v1, exit-v0) picks a road-network scenario.
 
     python bench/env_throughput.py                      # full run, < ~10 min on 2 CPU cores
     python bench/env_throughput.py --out bench/results/env_throughput
@@ -103,7 +103,7 @@ def _case(
 
 
 # Benchmarked setups: name -> _case(...). A new jaxhighway scenario is one line here, e.g.
-#   "exit-v0": _case("exit-v0", envpool_side_task="Exit-v0"),
+#   "two-way-v0": _case("two-way-v0", envpool_side_task="TwoWay-v0"),
 # (then tune highway_env_steps and steps as for merge-v0 below).
 #
 # Default scan length T (``steps``) per num_envs. A timed run is num_envs * T env-steps.
@@ -146,6 +146,7 @@ ENV_CASES: dict[str, dict[str, Any]] = {
     "merge-v1": _case("merge-v1", envpool_side_task="Merge-v1", **MERGE_TUNING),
     "roundabout-v0": _case("roundabout-v0", envpool_side_task="Roundabout-v0", **MERGE_TUNING),
     "roundabout-v1": _case("roundabout-v1", envpool_side_task="Roundabout-v1", **MERGE_TUNING),
+    "exit-v0": _case("exit-v0", envpool_side_task="Exit-v0", **MERGE_TUNING),
 }
 CASE_LABELS = {name: spec["label"] for name, spec in ENV_CASES.items()}
 DEFAULT_CASES = [name for name, spec in ENV_CASES.items() if spec["default"]]

@@ -288,7 +288,7 @@ def _resolve_discrete_meta(inner: dict) -> dict:
 
 
 # highway-env type name -> resolver of its options, for each of the two config dicts.
-OBSERVATION_TYPES = {"Kinematics": _resolve_kinematics}
+OBSERVATION_TYPES = {"Kinematics": _resolve_kinematics, "ExitObservation": _resolve_kinematics}
 ACTION_TYPES = {"DiscreteMetaAction": _resolve_discrete_meta}
 
 
@@ -339,6 +339,12 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
     if config is not None and not isinstance(config, dict):
         raise ValueError(f"config must be a dict of highway-env keys or None; got {config!r}")
     cfg = resolve_common(scenario.default_config(env_id), config)
+    obs = cfg["observation"]
+    kind = obs.get("observation_config", obs)["type"]
+    allowed = getattr(scenario, "observation_types", ("Kinematics",))
+    if kind not in allowed:
+        raise ValueError(f"observation type {kind!r} is not available on {env_id}; allowed: "
+                         f"{list(allowed)}")  # fmt: skip
     scenario.validate(cfg)
     return cfg
 

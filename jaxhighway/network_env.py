@@ -159,7 +159,9 @@ class NetworkEnv(Env):
 
     Observation, action, auto-reset, `checked` and `bit_exact` as `HighwayEnv`; reward,
     termination and spawn from the scenario (see its module), and the routes its vehicles
-    plan at reset (`route_table`, None where they drive without one). Per-agent reward and
+    plan at reset (`route_table`, None where they drive without one);
+    `traffic_lane_changes=False` keeps the IDM vehicles on their lanes (highway-env's
+    `enable_lane_change = False`). Per-agent reward and
     termination are the scenario's formulas about each controlled vehicle.
     """
 
@@ -172,16 +174,19 @@ class NetworkEnv(Env):
         checked: bool = False,
         bit_exact: bool = False,
         route_table: RouteTable | None = None,
+        traffic_lane_changes: bool = True,
     ):
         self.scenario = scenario
         self.route_table = route_table
+        self.traffic_lane_changes = traffic_lane_changes
         self.spec = spec
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
         super().__init__(config, resolved, checked, bit_exact)
 
     def _key(self):
-        return (*super()._key(), self.scenario.name, self.spec, self.connected_lanes)
+        return (*super()._key(), self.scenario.name, self.spec, self.connected_lanes,
+                self.traffic_lane_changes)  # fmt: skip
 
     # ------------------------------------------------------------------ pure API
     def reset_env(self, key: Array, params: NetworkParams) -> tuple[Array, EnvState]:
@@ -238,6 +243,12 @@ class NetworkEnv(Env):
             [jnp.concatenate([vehicle_table[k], obstacle_table[k]]) for k in c.obs_features], -1
         )
         position = jnp.concatenate([v.position, ob_position])
+        observer_row = None
+        if c.observer_x_lane >= 0 and "x" in c.obs_features:
+            # ExitObservation: the observer's x is its s on the exit lane.
+            exit_lane = jax.tree.map(lambda a: a[c.observer_x_lane], lanes)
+            exit_s, _ = local_coordinates(exit_lane, v.position[observer], exact)
+            observer_row = feats[observer].at[c.obs_features.index("x")].set(exit_s)
         lane = jax.tree.map(lambda a: a[observer], own)
         s_all, _ = local_coordinates(lane, position, exact)
         lane_distance = s_all - s[observer]
@@ -249,7 +260,7 @@ class NetworkEnv(Env):
         vehicle_close = close & (ahead | c.see_behind)
         obstacle_close = close & ahead & c.include_obstacles
         close = jnp.where(is_vehicle, vehicle_close, obstacle_close)
-        return kinematics_rows(feats, observer, close, jnp.abs(lane_distance), c)
+        return kinematics_rows(feats, observer, close, jnp.abs(lane_distance), c, observer_row)
 
     def _frames(self, vehicles: Vehicles, params: NetworkParams) -> Vehicles:
         c, exact = self.env_config, self.bit_exact
@@ -265,7 +276,7 @@ class NetworkEnv(Env):
             coordinates = (jnp.concatenate([s, obstacle_s]), jnp.concatenate([r, obstacle_r]))
             # road.act(): every vehicle decides (controlled ones follow their targets).
             v, tan_steering, acc = act(v, obstacles, params, lanes, topo, direction, exact,
-                                       coordinates)  # fmt: skip
+                                       coordinates, self.traffic_lane_changes)  # fmt: skip
             # road.step(dt): IDM timers, kinematics and lanes, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
             v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest_lane=False)
@@ -313,6 +324,8 @@ class NetworkEnv(Env):
             "done": episode_terminated | time_up,
             "collision_exhaustive": jnp.zeros((), bool),
         }
+        if hasattr(self.scenario, "info"):
+            info.update(self.scenario.info(self, vehicles, params))
         if not self.multi_agent:
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
             info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)

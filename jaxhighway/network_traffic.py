@@ -448,6 +448,7 @@ def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array
 def act(
     v: Vehicles, obstacles: Obstacles, params, lanes: LaneTable, topo: RoadTopology,
     direction: Array, exact: bool, coordinates: tuple[Array, Array] | None = None,
+    lane_changes: bool = True,
 ) -> tuple[Vehicles, Array, Array]:  # fmt: skip
     """Every vehicle's `act()` of one frame, in `road.vehicles` order.
 
@@ -456,7 +457,8 @@ def act(
     the right lane with MOBIL; then IDM on the current lane (and the target lane while
     changing).
 
-    `coordinates`: as `geometry`'s.
+    `coordinates`: as `geometry`'s. `lane_changes=False`: IDM vehicles skip their whole
+    lane-change policy (no MOBIL, no abort, no timer reset).
 
     Returns:
         (vehicles with new targets and timers, tan of the steering angle (N,),
@@ -477,8 +479,8 @@ def act(
         _, route_id, nonempty = route.at_head()
         planned = nonempty & (route_id >= 0)
     lane = v.lane_index
-    mid_change = acting & (lane != target)
-    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer)
+    mid_change = acting & (lane != target) & lane_changes
+    fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer) & lane_changes
     timer = jnp.where(fire, 0.0, v.timer)
 
     left, right = topo.left[lane], topo.right[lane]

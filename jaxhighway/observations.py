@@ -94,8 +94,9 @@ def observe_kinematics(
 
 
 def kinematics_rows(
-    feats: Array, observer: Array, close: Array, sort_key: Array, config: EnvConfig
-) -> Array:
+    feats: Array, observer: Array, close: Array, sort_key: Array, config: EnvConfig,
+    observer_row: Array | None = None,
+) -> Array:  # fmt: skip
     """The Kinematics observation from every object's features.
 
     Args:
@@ -105,6 +106,8 @@ def kinematics_rows(
         close: (num_objects,) bool, objects highway-env's `close_objects_to` keeps.
         sort_key: (num_objects,) |lane distance| to the observer, sorted stably.
         config: static config.
+        observer_row: (num_features,) the observer's own row where it differs from its
+            features (ExitObservation's x); the others stay relative to its features.
 
     Returns:
         (obs_vehicles, num_features) float32.
@@ -125,7 +128,8 @@ def kinematics_rows(
              for i, f in enumerate(config.obs_features)]
         )  # fmt: skip
         others = others - offset
-    obs = jnp.concatenate([me[None], others], axis=0)
+    first = me if observer_row is None else observer_row
+    obs = jnp.concatenate([first[None], others], axis=0)
     # 2. Normalise and clip the ranged features; padded rows stay exactly zero.
     if config.normalize:
         ranges = features_range(config)

@@ -38,6 +38,8 @@ class EnvConfig:
             Kinematics options.
         controlled_slots: slots of the controlled vehicles where a scenario places them
             (road networks: first); None for the highway's interleaved spawn order.
+        observer_x_lane: ExitObservation's lane: the observer's row holds its s on this
+            lane (global lane id) instead of its x; -1 for Kinematics.
     """
 
     env_id: str
@@ -63,6 +65,7 @@ class EnvConfig:
     observe_intentions: bool
     include_obstacles: bool = True
     controlled_slots: tuple[int, ...] | None = None
+    observer_x_lane: int = -1
 
     @property
     def num_vehicles(self) -> int:

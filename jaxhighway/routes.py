@@ -104,10 +104,12 @@ class RouteTable:
 
     def plan(self, lane: Array, destination: Array) -> Route:
         """The routes of vehicles on lanes `lane` (N,) to destinations `destination` (N,)
-        (indices into the table's destinations)."""
+        (indices into the table's destinations; -1: no route, an empty one)."""
+        d = jnp.maximum(destination, 0)
+        planned = (destination >= 0)[..., None]
         return Route(
-            roads=self.roads[lane, destination],
-            lane_ids=self.lane_ids[lane, destination],
+            roads=jnp.where(planned, self.roads[lane, d], -1),
+            lane_ids=jnp.where(planned, self.lane_ids[lane, d], NO_ID),
             head=jnp.zeros(lane.shape, jnp.int32),
         )
 

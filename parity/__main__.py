@@ -63,6 +63,10 @@ SUITE = {
     "merge-v1": ("merge-v1", {}),
     "roundabout-v0": ("roundabout-v0", {}),
     "roundabout-v1": ("roundabout-v1", {}),
+    "exit-v0": ("exit-v0", {}),
+    "exit-v1": ("exit-v1", {}),
+    # highway-env drives several controlled vehicles on exit-v0 itself.
+    "exit-multi-agent": ("exit-v0", multi_agent_config(3, None, "exit-v0")),
 }
 
 

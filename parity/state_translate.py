@@ -19,6 +19,8 @@ HIGHWAY_ENV_IDS = {
     "ConnectedLaneMergeEnv": "merge-v1",
     "RoundaboutEnv": "roundabout-v0",
     "ConnectedLaneRoundaboutEnv": "roundabout-v1",
+    "ExitEnv": "exit-v0",
+    "ConnectedLaneExitEnv": "exit-v1",
 }
 
 

@@ -15,6 +15,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxhighway
 from algos import evaluation, ippo
 
 REPO = Path(__file__).resolve().parents[1]
@@ -241,3 +242,11 @@ def test_ippo_learns_small_config():
     assert greedy["return"] > 26.0, results
     assert greedy["return"] > idle["return"] + 5.0, results
     assert greedy["crash_rate"] < 0.1, results
+
+
+def test_command_line_env_ids_are_jaxhighways():
+    import typing
+
+    from algos.common import EnvId
+
+    assert typing.get_args(EnvId) == jaxhighway.ENV_IDS

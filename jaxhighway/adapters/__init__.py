@@ -25,6 +25,8 @@ GYMNASIUM_IDS = {
     "jaxhighway/merge-v1": "merge-v1",
     "jaxhighway/roundabout-v0": "roundabout-v0",
     "jaxhighway/roundabout-v1": "roundabout-v1",
+    "jaxhighway/exit-v0": "exit-v0",
+    "jaxhighway/exit-v1": "exit-v1",
 }
 
 _LAZY = {

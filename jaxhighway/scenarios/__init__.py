@@ -6,11 +6,12 @@ Each scenario names its ids with their default configs (`ids`), validates its ow
 of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `terminated`).
 """
 
+from jaxhighway.scenarios.exit import EXIT
 from jaxhighway.scenarios.highway import HIGHWAY
 from jaxhighway.scenarios.merge import MERGE
 from jaxhighway.scenarios.roundabout import ROUNDABOUT
 
-SCENARIOS = (HIGHWAY, MERGE, ROUNDABOUT)
+SCENARIOS = (HIGHWAY, MERGE, ROUNDABOUT, EXIT)
 ENV_IDS = tuple(env_id for scenario in SCENARIOS for env_id in scenario.ids)
 
 
