@@ -483,32 +483,41 @@ def act(
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer) & lane_changes
     timer = jnp.where(fire, 0.0, v.timer)
 
-    left, right = topo.left[lane], topo.right[lane]
-    query = jnp.stack([lane, jnp.maximum(left, 0), jnp.maximum(right, 0), target])
-    front, rear = neighbours(g, query)  # (4, N)
-    me_front, rear_front, rear_me = idm_accelerations(g, v.delta, front, rear[:3], params, exact)
-    for side, candidate in ((1, left), (2, right)):
-        c = jnp.maximum(candidate, 0)
-        s, r = g.lane_s[c, slots], g.lane_r[c, slots]
-        reachable = ~lanes.forbidden[c] & (jnp.abs(r) <= 2 * lanes.width[c])
-        reachable = reachable & (s >= 0) & (s < lanes.length[c] + VEHICLE_LENGTH_MARGIN)
-        change = fire & (candidate >= 0) & reachable & ~(jnp.abs(v.speed) < 1)
-        if route is not None:
-            target_id = topo.lane_local[target]
-            right_way = jnp.sign(topo.lane_local[c] - target_id) == jnp.sign(route_id - target_id)
-        change = change & mobil(me_front, rear_front, rear_me, side, params, planned, right_way)
-        target = jnp.where(change, candidate, target)
+    if lane_changes:
+        left, right = topo.left[lane], topo.right[lane]
+        query = jnp.stack([lane, jnp.maximum(left, 0), jnp.maximum(right, 0), target])
+        front, rear = neighbours(g, query)  # (4, N)
+        me_front, rear_front, rear_me = idm_accelerations(g, v.delta, front, rear[:3], params,
+                                                          exact)  # fmt: skip
+        for side, candidate in ((1, left), (2, right)):
+            c = jnp.maximum(candidate, 0)
+            s, r = g.lane_s[c, slots], g.lane_r[c, slots]
+            reachable = ~lanes.forbidden[c] & (jnp.abs(r) <= 2 * lanes.width[c])
+            reachable = reachable & (s >= 0) & (s < lanes.length[c] + VEHICLE_LENGTH_MARGIN)
+            change = fire & (candidate >= 0) & reachable & ~(jnp.abs(v.speed) < 1)
+            if route is not None:
+                target_id = topo.lane_local[target]
+                right_way = jnp.sign(topo.lane_local[c] - target_id) == jnp.sign(
+                    route_id - target_id
+                )
+            change = change & mobil(me_front, rear_front, rear_me, side, params, planned,
+                                    right_way)  # fmt: skip
+            target = jnp.where(change, candidate, target)
 
-    check = mid_change & (topo.road[lane] == topo.road[target])
-    target = _abort_lane_changes(g, v, old_target, target, check, params, exact)
+        check = mid_change & (topo.road[lane] == topo.road[target])
+        target = _abort_lane_changes(g, v, old_target, target, check, params, exact)
+        which = jnp.where(target == lane, 0, jnp.where(target == left, 1,
+                          jnp.where(target == right, 2, 3)))  # fmt: skip
+    else:  # only the current and target lanes' leaders matter; no rears, no MOBIL
+        front, _ = neighbours(g, jnp.stack([lane, target]))
+        me_front, _, _ = idm_accelerations(g, v.delta, front, front[:0], params, exact)
+        which = jnp.where(target == lane, 0, 1)
 
     rows = lanes.take(target)
     s, r = g.lane_s[target, slots], g.lane_r[target, slots]
     future = heading_at(rows, s + v.speed * TAU_PURSUIT, exact)
     tan_steering = tangent_of_slip(slip_sine(r, future, v.heading, v.speed, exact), exact)
 
-    which = jnp.where(target == lane, 0, jnp.where(target == left, 1,
-                      jnp.where(target == right, 2, 3)))  # fmt: skip
     acc = me_front[0]
     acc_target = jnp.take_along_axis(me_front, which[None], axis=0)[0]
     acc = jnp.where(lane != target, jnp.minimum(acc, acc_target), acc)

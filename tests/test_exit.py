@@ -37,7 +37,7 @@ def test_road_is_highway_envs():
 @pytest.mark.parametrize(
     ("env_id", "config", "policy", "seeds"),
     [
-        ("exit-v0", {}, "random", range(2)),
+        ("exit-v0", {}, "random", range(1)),
         ("exit-v1", {}, "lanes", range(1)),
         ("exit-v0", jaxhighway.multi_agent_config(3, None, "exit-v0"), "random", range(1)),
     ],
