@@ -55,3 +55,12 @@ def combine_rewards(components: dict[str, Array], params: EnvParams) -> Array:
     )
     reward = jnp.where(params.normalize_reward, normalized, reward)
     return reward * components["on_road_reward"]
+
+
+def weighted_sum(weights: dict[str, Array], components: dict[str, Array], names) -> Array:
+    """sum(config[name] * term for name, term in _rewards(...).items()), as highway-env's
+    `_reward` adds it: Python's sum from 0, in the order of `names` (its `_rewards`)."""
+    total = 0
+    for name in names:
+        total = total + weights[name] * components[name]
+    return total

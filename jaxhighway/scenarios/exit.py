@@ -39,6 +39,7 @@ from jaxhighway.params import (
     interface_fields,
     mobil_defaults,
 )
+from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.placement import place_vehicles
 from jaxhighway.types import Vehicles
@@ -259,9 +260,7 @@ class ExitScenario:
     def reward(self, components: dict, params) -> jax.Array:
         """Source: highway_env/envs/exit_env.py::ExitEnv._reward"""
         w = params.reward_weights
-        total = 0
-        for name in REWARD_TERMS:  # Python's sum over the terms, in _rewards' order
-            total = total + w[name] * components[name]
+        total = weighted_sum(w, components, REWARD_TERMS)
         low, high = w["collision_reward"], w["goal_reward"]
         normalized = jnp.clip(lmap(total, (low, high), (0, 1)), 0, 1)
         return jnp.where(params.normalize_reward, normalized, total)

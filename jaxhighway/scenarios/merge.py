@@ -40,6 +40,7 @@ from jaxhighway.params import (
     interface_fields,
     mobil_defaults,
 )
+from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.placement import place_vehicles
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
@@ -258,9 +259,7 @@ class MergeScenario:
     def reward(self, components: dict, params) -> jax.Array:
         """Source: highway_env/envs/merge_env.py::MergeEnv._reward"""
         w = params.reward_weights
-        total = 0
-        for name in REWARD_TERMS:  # Python's sum over the terms, in _rewards' order
-            total = total + w[name] * components[name]
+        total = weighted_sum(w, components, REWARD_TERMS)
         low = w["collision_reward"] + w["merging_speed_reward"]
         high = w["high_speed_reward"] + w["right_lane_reward"]
         return lmap(total, (low, high), (0, 1))

@@ -45,6 +45,7 @@ from jaxhighway.params import (
     interface_fields,
     mobil_defaults,
 )
+from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
 from jaxhighway.scenarios.placement import place_vehicles
@@ -285,9 +286,7 @@ class RoundaboutScenario:
     def reward(self, components: dict, params) -> jax.Array:
         """Source: highway_env/envs/roundabout_env.py::RoundaboutEnv._reward"""
         w = params.reward_weights
-        total = 0
-        for name in REWARD_TERMS:  # Python's sum over the terms, in _rewards' order
-            total = total + w[name] * components[name]
+        total = weighted_sum(w, components, REWARD_TERMS)
         low, high = w["collision_reward"], w["high_speed_reward"]
         total = jnp.where(params.normalize_reward, lmap(total, (low, high), (0, 1)), total)
         return total * components["on_road_reward"]
