@@ -25,12 +25,7 @@ from jaxhighway.lanes import (
     on_lane,
 )
 from jaxhighway.network import RoadSpec
-from jaxhighway.network_traffic import (
-    Obstacles,
-    act,
-    apply_meta_action,
-    topology,
-)
+from jaxhighway.network_traffic import Obstacles, act, apply_meta_action
 from jaxhighway.numerics import dot2
 from jaxhighway.observations import kinematics_rows
 from jaxhighway.params import (
@@ -41,6 +36,7 @@ from jaxhighway.params import (
     steps_until,
     time_after,
 )
+from jaxhighway.road_following import topology
 from jaxhighway.routes import RouteTable, destination_direction
 from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
 from jaxhighway.types import EnvState, Vehicles

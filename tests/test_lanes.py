@@ -6,7 +6,7 @@ import numpy as np
 
 from jaxhighway import lanes as L
 from jaxhighway import network as N
-from jaxhighway.network_traffic import follow_road, next_lane, topology
+from jaxhighway.road_following import follow_road, next_lane, topology
 
 
 def _hw_lanes():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import jaxhighway
-from jaxhighway.network_traffic import next_lane, topology
+from jaxhighway.road_following import next_lane, topology
 from jaxhighway.routes import route_table, shortest_path
 from jaxhighway.scenarios.roundabout import DESTINATIONS, make_road
 from parity.lockstep import run_episode
