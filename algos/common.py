@@ -8,8 +8,9 @@ import jaxhighway
 # jaxhighway's env ids (`jaxhighway.ENV_IDS`), spelt out for the command-line parser;
 # tests/test_ippo.py checks that they stay equal.
 EnvId = Literal[
-    "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "roundabout-v0", "roundabout-v1",
-    "exit-v0", "exit-v1",
+    "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "merge-generic-v0",
+    "merge-generic-v1", "roundabout-v0", "roundabout-v1", "roundabout-generic-v0",
+    "roundabout-generic-v1", "exit-v0", "exit-v1",
 ]  # fmt: skip
 
 

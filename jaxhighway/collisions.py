@@ -303,12 +303,14 @@ def handle_listed_collisions(
 
 def _tested_pairs(v: Vehicles, pairs, dt: float, exact: bool, direction: Array | None):
     """(intersecting, will_intersect, translation) of static pairs (i < j), masked by
-    `check_collisions` and highway-env's pre-check."""
+    `check_collisions`, highway-env's pre-check and the vehicles' presence."""
     direction = v.direction if direction is None else direction
     i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
     delta = v.position[j] - v.position[i]
     dist = jnp.sqrt(dot2(delta[:, 0], delta[:, 1], delta[:, 0], delta[:, 1], exact))
     tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
+    if v.present is not None:
+        tested = tested & v.present[i] & v.present[j]
     inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
     return inter & tested, will & tested, trans
 

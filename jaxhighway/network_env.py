@@ -140,6 +140,8 @@ def handle_obstacle_collisions(
             v.position[:, None], direction[:, None], position[None], obstacle_direction[None],
             displacement, jnp.zeros_like(displacement), (OBSTACLE_SIZE, OBSTACLE_SIZE),
         )  # fmt: skip
+    if v.present is not None:
+        tested = tested & v.present[:, None]
     inter, will = inter & tested, will & tested
     crashed, impact, has_impact = v.crashed, v.impact, v.has_impact
     for k in range(m):  # in road.objects order: the last obstacle's impact wins
@@ -176,6 +178,8 @@ class NetworkEnv(Env):
         self.route_table = route_table
         self.traffic_lane_changes = traffic_lane_changes
         self.spec = spec
+        # Whether a spawn may leave traffic slots empty (`Vehicles.present`).
+        self.partial_spawn = bool(getattr(scenario, "partial_spawn", False))
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
         super().__init__(config, resolved, checked, bit_exact)
@@ -256,6 +260,8 @@ class NetworkEnv(Env):
         vehicle_close = close & (ahead | c.see_behind)
         obstacle_close = close & ahead & c.include_obstacles
         close = jnp.where(is_vehicle, vehicle_close, obstacle_close)
+        if v.present is not None:
+            close = close & jnp.concatenate([v.present, jnp.ones(m, bool)])
         return kinematics_rows(feats, observer, close, jnp.abs(lane_distance), c, observer_row)
 
     def _frames(self, vehicles: Vehicles, params: NetworkParams) -> Vehicles:

@@ -102,6 +102,8 @@ def geometry(
     s, r = coordinates[0].T, coordinates[1].T  # (L, O)
     rows = jax.tree.map(lambda a: a[:, None] if a.ndim == 1 else a[:, None, :], lanes)
     on = on_lane(rows, s, r, margin=1.0)
+    if v.present is not None:  # absent vehicles are on no lane: no one's neighbour
+        on = on & jnp.concatenate([v.present, jnp.ones(m, bool)])[None, :]
     search = np.asarray(topo.search_lanes)
     if search.shape[1] == 1:  # the lane itself only
         seen_s, seen = s, on
@@ -325,7 +327,8 @@ def act(
     changing).
 
     `coordinates`: as `geometry`'s. `lane_changes=False`: IDM vehicles skip their whole
-    lane-change policy (no MOBIL, no abort, no timer reset).
+    lane-change policy (no MOBIL, no abort, no timer reset). Absent vehicles
+    (`v.present`) get no acceleration and no steering.
 
     Returns:
         (vehicles with new targets and timers, tan of the steering angle (N,),
@@ -390,5 +393,7 @@ def act(
     acc = jnp.where(lane != target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
     acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), acc)
+    if v.present is not None:  # absent vehicles stand still (placed at speed 0)
+        acc, tan_steering = jnp.where(v.present, acc, 0.0), jnp.where(v.present, tan_steering, 0.0)
     new = v.replace(target_lane_index=target.astype(jnp.int32), timer=timer, route=route)
     return new, tan_steering, acc

@@ -310,8 +310,11 @@ def render(
     spec = getattr(env, "spec", None)
     if isinstance(spec, RoadSpec):
         lanes, obstacles = _network_road(params, spec)
+        present = vehicles.present
+        if present is None:
+            present = jnp.ones(jnp.shape(position)[0], bool)
         return _render_network(
-            position, vehicles.heading, vehicles.crashed, vehicles.is_controlled,
+            position, vehicles.heading, vehicles.crashed, vehicles.is_controlled, present,
             jnp.asarray(agent, jnp.int32), lanes, obstacles.position, obstacles.heading,
             camera, spec.line_types,
         )  # fmt: skip
@@ -505,6 +508,7 @@ def _render_network(
     heading: Array,
     crashed: Array,
     is_controlled: Array,
+    present: Array,
     agent: Array,
     lanes: LaneTable,
     obstacle_position: Array,
@@ -524,6 +528,7 @@ def _render_network(
                                 camera, origin)  # fmt: skip
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = ((jnp.arange(n, dtype=jnp.int32) + m) * 16 + kind * 4)[:, None, None] + cls
+    index = jnp.where(present[:, None, None], index, h * w)  # absent: dropped below
     index, code = index.ravel(), code.ravel()
     if m:
         o_cls, o_index = _sprite_pixels(

@@ -33,6 +33,12 @@ class Vehicles:
         is_controlled: (num_vehicles,) bool, MDPVehicle (True) or IDMVehicle (False).
         route: the planned routes (`jaxhighway.routes.Route`), or None on roads where
             no vehicle has one (the highway, merge).
+        present: (num_vehicles,) bool, or None where every slot holds a vehicle. Where
+            a spawn may place fewer vehicles than slots (highway-env's generic scenarios
+            give up on a vehicle after 10 tries), the placed ones come first in
+            `road.vehicles` order and the absent slots last: an absent vehicle stands
+            still and is no one's neighbour, collides with nothing, is neither observed
+            nor drawn.
     """
 
     position: Array
@@ -50,6 +56,7 @@ class Vehicles:
     check_collisions: Array
     is_controlled: Array
     route: Any = None
+    present: Array | None = None
 
     @property
     def direction(self) -> Array:
@@ -75,6 +82,9 @@ class Vehicles:
             [self.crashed, self.has_impact, self.check_collisions, self.is_controlled],
             bool,
         )
+        if self.present is not None:
+            chex.assert_equal_shape([self.speed, self.present])
+            chex.assert_type(self.present, bool)
         assert n >= 1
 
 

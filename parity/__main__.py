@@ -61,8 +61,22 @@ SUITE = {
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),
+    "merge-generic-v0": ("merge-generic-v0", {}),
+    "merge-generic-v1": ("merge-generic-v1", {}),
+    # Dense enough that some traffic vehicles find no spot in 10 tries (absent slots).
+    "merge-generic-dense": (
+        "merge-generic-v0",
+        {"lanes_count": 1, "vehicles_count": 12, "before_merge_length": 60,
+         "converge_merge_length": 40, "parallel_merge_length": 40},
+    ),  # fmt: skip
     "roundabout-v0": ("roundabout-v0", {}),
     "roundabout-v1": ("roundabout-v1", {}),
+    "roundabout-generic-v0": ("roundabout-generic-v0", {}),
+    "roundabout-generic-v1": ("roundabout-generic-v1", {}),
+    "roundabout-generic-dense": (
+        "roundabout-generic-v0",
+        {"roundabout_lanes": 1, "vehicles_count": 25},
+    ),
     "exit-v0": ("exit-v0", {}),
     "exit-v1": ("exit-v1", {}),
     # highway-env drives several controlled vehicles on exit-v0 itself.

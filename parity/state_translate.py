@@ -2,6 +2,7 @@
 
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -9,6 +10,7 @@ import jaxhighway
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams
 from jaxhighway.routes import Route, route_from_lists
+from jaxhighway.scenarios.placement import with_absent_slots
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -17,6 +19,10 @@ HIGHWAY_ENV_IDS = {
     "HighwayEnvFast": "highway-fast-v0",
     "MergeEnv": "merge-v0",
     "ConnectedLaneMergeEnv": "merge-v1",
+    "MergeGenericEnv": "merge-generic-v0",
+    "ConnectedLaneMergeGenericEnv": "merge-generic-v1",
+    "RoundaboutGenericEnv": "roundabout-generic-v0",
+    "ConnectedLaneRoundaboutGenericEnv": "roundabout-generic-v1",
     "RoundaboutEnv": "roundabout-v0",
     "ConnectedLaneRoundaboutEnv": "roundabout-v1",
     "ExitEnv": "exit-v0",
@@ -47,10 +53,13 @@ def lane_ids(hw_env: Any) -> dict[tuple, int]:
     return {name: k for k, name in enumerate(names)}
 
 
-def vehicles_from_highway_env(hw_env: Any, route_length: int | None = None) -> Vehicles:
+def vehicles_from_highway_env(
+    hw_env: Any, route_length: int | None = None, num_slots: int | None = None
+) -> Vehicles:
     """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree; with their
     routes (padded to `route_length` elements, default the longest) where some vehicle
-    has one."""
+    has one. With `num_slots`, absent slots (`Vehicles.present`, see
+    `with_absent_slots`) pad it to that many vehicles."""
     from highway_env.vehicle.controller import MDPVehicle
 
     u = hw_env.unwrapped
@@ -67,7 +76,7 @@ def vehicles_from_highway_env(hw_env: Any, route_length: int | None = None) -> V
         return jnp.asarray(np.asarray(values), dtype)
 
     impacts = [v.impact if v.impact is not None else np.zeros(2) for v in rows]
-    return Vehicles(
+    vehicles = Vehicles(
         position=arr([v.position for v in rows], f),
         heading=arr([v.heading for v in rows], f),
         speed=arr([v.speed for v in rows], f),
@@ -86,6 +95,13 @@ def vehicles_from_highway_env(hw_env: Any, route_length: int | None = None) -> V
         is_controlled=arr([id(v) in controlled for v in rows], bool),
         route=_routes(hw_env, route_length),
     )
+    if num_slots is None:
+        return vehicles
+    n = len(rows)
+    if num_slots < n:
+        raise ValueError(f"highway-env has {n} vehicles, more than the env's {num_slots} slots")
+    vehicles = jax.tree.map(lambda a: a[np.minimum(np.arange(num_slots), n - 1)], vehicles)
+    return with_absent_slots(vehicles, jnp.arange(num_slots) < n)
 
 
 def _routes(hw_env: Any, length: int | None) -> Route | None:
@@ -98,11 +114,14 @@ def _routes(hw_env: Any, length: int | None) -> Route | None:
     return route_from_lists(roads, routes, length or max(len(r) for r in routes))
 
 
-def state_from_highway_env(hw_env: Any, route_length: int | None = None) -> EnvState:
-    """The `EnvState` of a highway-env env (vehicles in `road.vehicles` order, time, steps)."""
+def state_from_highway_env(
+    hw_env: Any, route_length: int | None = None, num_slots: int | None = None
+) -> EnvState:
+    """The `EnvState` of a highway-env env (vehicles in `road.vehicles` order, padded
+    with absent slots to `num_slots` if given, time, steps)."""
     u = hw_env.unwrapped
     return EnvState(
-        vehicles=vehicles_from_highway_env(hw_env, route_length),
+        vehicles=vehicles_from_highway_env(hw_env, route_length, num_slots),
         time=jnp.asarray(u.time, float_dtype()),
         steps=jnp.asarray(u.steps, jnp.int32),
     )
@@ -183,4 +202,6 @@ def from_highway_env(
         raise ValueError(f"controlled vehicles at slots {slots}, expected {tuple(env.controlled)}")
     table = getattr(env, "route_table", None)
     length = None if table is None else table.roads.shape[-1]
-    return env, behaviour_params(hw_env, params), state_from_highway_env(hw_env, length)
+    slots = env.env_config.num_vehicles if getattr(env, "partial_spawn", False) else None
+    state = state_from_highway_env(hw_env, length, slots)
+    return env, behaviour_params(hw_env, params), state

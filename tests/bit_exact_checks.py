@@ -36,6 +36,7 @@ KNIFE_EDGES = [
     # roundabout: the ego stops (target speed 0) and its saturated slip angle flips sign.
     ("roundabout-v0", {}, 2),
     ("roundabout-v1", {}, 9),
+    ("roundabout-generic-v1", {"roundabout_lanes": 1, "vehicles_count": 25}, 3),
 ]
 
 

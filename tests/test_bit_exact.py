@@ -19,4 +19,4 @@ def test_bit_exact_checks_in_fma_free_process():
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
-    assert out.stdout.count("bit-identical") == 12
+    assert out.stdout.count("bit-identical") == 13

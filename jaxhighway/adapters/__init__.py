@@ -23,8 +23,12 @@ GYMNASIUM_IDS = {
     "jaxhighway/highway-fast-v0": "highway-fast-v0",
     "jaxhighway/merge-v0": "merge-v0",
     "jaxhighway/merge-v1": "merge-v1",
+    "jaxhighway/merge-generic-v0": "merge-generic-v0",
+    "jaxhighway/merge-generic-v1": "merge-generic-v1",
     "jaxhighway/roundabout-v0": "roundabout-v0",
     "jaxhighway/roundabout-v1": "roundabout-v1",
+    "jaxhighway/roundabout-generic-v0": "roundabout-generic-v0",
+    "jaxhighway/roundabout-generic-v1": "roundabout-generic-v1",
     "jaxhighway/exit-v0": "exit-v0",
     "jaxhighway/exit-v1": "exit-v1",
 }

@@ -9,9 +9,11 @@ of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `term
 from jaxhighway.scenarios.exit import EXIT
 from jaxhighway.scenarios.highway import HIGHWAY
 from jaxhighway.scenarios.merge import MERGE
+from jaxhighway.scenarios.merge_generic import MERGE_GENERIC
 from jaxhighway.scenarios.roundabout import ROUNDABOUT
+from jaxhighway.scenarios.roundabout_generic import ROUNDABOUT_GENERIC
 
-SCENARIOS = (HIGHWAY, MERGE, ROUNDABOUT, EXIT)
+SCENARIOS = (HIGHWAY, MERGE, MERGE_GENERIC, ROUNDABOUT, ROUNDABOUT_GENERIC, EXIT)
 ENV_IDS = tuple(env_id for scenario in SCENARIOS for env_id in scenario.ids)
 
 

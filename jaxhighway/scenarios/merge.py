@@ -132,8 +132,11 @@ class MergeScenario:
         cfg["controlled_vehicles"] = 1  # jaxhighway's multi-agent merge
         return cfg
 
+    def max_agents(self, cfg: dict) -> int:
+        return self.MAX_AGENTS
+
     def validate(self, cfg: dict) -> None:
-        _int(cfg, "controlled_vehicles", 1, self.MAX_AGENTS)
+        _int(cfg, "controlled_vehicles", 1, self.max_agents(cfg))
         low = cfg["collision_reward"] + cfg["merging_speed_reward"]
         if low == cfg["high_speed_reward"] + cfg["right_lane_reward"]:
             _fail(
@@ -145,13 +148,13 @@ class MergeScenario:
     def build(self, env_id: str, cfg: dict, checked: bool, bit_exact: bool):
         from jaxhighway.network_env import NetworkEnv, NetworkParams
 
-        net, obstacles = make_road()
+        net, obstacles = self.road(cfg)
         spec = net.spec()
         k = int(cfg["controlled_vehicles"])
         env_config = EnvConfig(
             env_id=env_id,
             lanes_count=len(net.graph["a"]["b"]),  # the agents' road (observation y range)
-            vehicles_count=len(TRAFFIC) + 1,
+            vehicles_count=self.traffic_slots(cfg),
             controlled_vehicles=k,
             simulation_frequency=cfg["simulation_frequency"],
             policy_frequency=cfg["policy_frequency"],
@@ -177,12 +180,25 @@ class MergeScenario:
             duration=scalar(np.inf),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
-            spawn={"delta": scalar(IDM_DELTA)},
+            spawn=self.spawn_params(cfg, f),
             policy_frequency=cfg["policy_frequency"],
             episode_step_cap=self.EPISODE_STEP_CAP,
         )
         env = NetworkEnv(self, env_config, cfg, spec, checked=checked, bit_exact=bit_exact)
         return env, params
+
+    def road(self, cfg: dict) -> tuple[RoadNetwork, list[np.ndarray]]:
+        """The road network and the obstacle positions of a resolved config."""
+        return make_road()
+
+    def traffic_slots(self, cfg: dict) -> int:
+        """Traffic vehicle slots (the merger included)."""
+        return len(TRAFFIC) + 1
+
+    def spawn_params(self, cfg: dict, f) -> dict:
+        """`NetworkParams.spawn`: the traffic's IDM exponent (and the generic variant's
+        road lengths)."""
+        return {"delta": jnp.asarray(IDM_DELTA, f)}
 
     # ----------------------------------------------------------------- AbstractEnv hooks
     def spawn(self, key, params, env) -> Vehicles:
@@ -241,11 +257,16 @@ class MergeScenario:
         controlled = env.controlled
         dtype = v.speed.dtype
         lane_number = jnp.asarray([name[2] for name in env.spec.names], dtype)
-        merge_lane = env.spec.lane_id(("b", "c", 2))
+        # highway-env names the merge lane ("b", "c", 2) whatever the lane count.
+        names = env.spec.names
+        merge_lane = names.index(("b", "c", 2)) if ("b", "c", 2) in names else -1
+        on_merge = v.lane_index == merge_lane
+        if v.present is not None:
+            on_merge = on_merge & v.present
         merging = jnp.zeros((), dtype)
         for u in range(v.speed.shape[0]):  # Python's sum, in road.vehicles order
             term = (v.target_speed[u] - v.speed[u]) / v.target_speed[u]
-            merging = merging + jnp.where(v.lane_index[u] == merge_lane, term, 0.0)
+            merging = merging + jnp.where(on_merge[u], term, 0.0)
         lo, hi = params.reward_speed_range[0], params.reward_speed_range[1]
         k = len(controlled)
         return {

@@ -3,6 +3,10 @@ Port of highway_env/vehicle/kinematics.py::Vehicle.__init__/make_on_lane,
 vehicle/controller.py::ControlledVehicle/MDPVehicle.__init__ and vehicle/behavior.py::
 IDMVehicle.__init__ (highway-env 1.12.1)."""
 
+from collections.abc import Callable
+from typing import Any
+
+import jax
 import jax.numpy as jnp
 from jax import Array
 
@@ -15,6 +19,7 @@ from jaxhighway.utils import float_dtype
 def place_vehicles(
     env, params, spawn_lane: Array, s: Array, speed: Array, heading: Array,
     target_speed: Array, delta: Array, destination: Array | None = None,
+    present: Array | None = None,
 ) -> Vehicles:  # fmt: skip
     """The vehicles of an episode, the env's K controlled vehicles first.
 
@@ -30,7 +35,9 @@ def place_vehicles(
         params: its `NetworkParams`.
         spawn_lane: (N,) int lane ids; s: (N,) [m]; speed: (N,) [m/s]; heading: (N,)
             [rad]; target_speed: (N,) [m/s] (IDM vehicles); delta: (N,) IDM exponents;
-            destination: (N,) int indices into the route table's destinations.
+            destination: (N,) int indices into the route table's destinations;
+            present: (N,) bool, False for the absent slots (`Vehicles.present`, last),
+            or None where every slot is a vehicle.
     """
     f = float_dtype()
     exact = env.bit_exact
@@ -43,7 +50,7 @@ def place_vehicles(
     mdp_index = speed_to_index(speed, params.target_speeds)
     target = jnp.where(is_controlled, params.target_speeds[mdp_index], target_speed)
     timer = jnp.mod((position[:, 0] + position[:, 1]) * jnp.pi, params.mobil.lane_change_delay)
-    return Vehicles(
+    v = Vehicles(
         position=position,
         heading=heading,
         speed=speed.astype(f),
@@ -60,3 +67,68 @@ def place_vehicles(
         is_controlled=is_controlled,
         route=None if destination is None else env.route_table.plan(lane, destination),
     )
+    return v if present is None else with_absent_slots(v, present)
+
+
+def with_absent_slots(v: Vehicles, present: Array) -> Vehicles:
+    """`v` with the slots where `present` is False made absent, in the one form both a
+    spawn and `parity.from_highway_env` give them: a copy of the last present vehicle,
+    at speed 0, neither crashed, colliding, controlled nor holding an impact.
+
+    Args:
+        v: (N, ...) vehicles; present: (N,) bool, True on a prefix of the slots.
+    """
+    last = jnp.maximum(jnp.sum(present) - 1, 0)
+    source = jnp.where(present, jnp.arange(present.shape[0]), last)
+    v = jax.tree.map(lambda a: a[source], v)
+    return v.replace(
+        speed=jnp.where(present, v.speed, 0.0).astype(v.speed.dtype),
+        speed_index=jnp.where(present, v.speed_index, 0).astype(jnp.int32),
+        crashed=v.crashed & present,
+        impact=jnp.where(present[:, None], v.impact, 0.0).astype(v.impact.dtype),
+        has_impact=v.has_impact & present,
+        check_collisions=v.check_collisions & present,
+        is_controlled=v.is_controlled & present,
+        present=present,
+    )
+
+
+def place_in_turn(candidates: Any, fixed: Any, clash: Callable) -> tuple[Array, Array]:
+    """highway-env's spawn with retries: vehicle i takes the first of its T candidate
+    spots that clashes with no spot already taken (the `fixed` ones, then those of the
+    vehicles before it), and is left out if all T clash.
+
+    Args:
+        candidates: pytree of (M, T, ...) arrays, vehicle i's T tries in draw order.
+        fixed: pytree of (F, ...) arrays, the spots taken before (the agents').
+        clash: clash(tries, taken) -> (T, P) bool, for pytrees of (T, ...) and (P, ...).
+
+    Returns:
+        (try index (M,) int32 (0 where left out), placed (M,) bool).
+
+    Source: highway_env/envs/merge_env.py::MergeGenericEnv._make_vehicles,
+    envs/roundabout_env.py::RoundaboutGenericEnv._make_vehicles
+    """
+    m = jax.tree.leaves(candidates)[0].shape[0]
+    taken = jax.tree.map(lambda a: a[:, 0], candidates)  # (M, ...), valid where placed
+
+    def place(carry, i):
+        taken, placed = carry
+        tries = jax.tree.map(lambda a: a[i], candidates)
+        blocked = jnp.any(clash(tries, fixed), axis=1)
+        blocked = blocked | jnp.any(clash(tries, taken) & placed[None, :], axis=1)
+        first = jnp.argmax(~blocked).astype(jnp.int32)
+        ok = ~blocked[first]
+        spot = jax.tree.map(lambda a: a[first], tries)
+        taken = jax.tree.map(lambda t, x: t.at[i].set(x), taken, spot)
+        return (taken, placed.at[i].set(ok)), (jnp.where(ok, first, 0), ok)
+
+    init = (taken, jnp.zeros(m, bool))
+    _, (first, placed) = jax.lax.scan(place, init, jnp.arange(m))
+    return first, placed
+
+
+def present_first(present: Array) -> Array:
+    """The slot order that keeps the present vehicles first, in order, and moves the
+    absent ones last (stable): (N,) int32 indices into the (N,) slots."""
+    return jnp.argsort(~present, stable=True).astype(jnp.int32)

@@ -154,6 +154,15 @@ class RoundaboutScenario:
     def validate(self, cfg: dict) -> None:
         _int(cfg, "controlled_vehicles", 1, self.MAX_AGENTS)
         _real(cfg, "duration", positive=True)
+        self.validate_destination(cfg)
+        if cfg["normalize_reward"] and cfg["collision_reward"] == cfg["high_speed_reward"]:
+            _fail("config", "collision_reward", cfg["collision_reward"],
+                  "with normalize_reward it must differ from high_speed_reward (the "
+                  "normalisation divides by their difference)")  # fmt: skip
+
+    def validate_destination(self, cfg: dict) -> None:
+        """`incoming_vehicle_destination`: None or an index into `EXITS` (Python's
+        negative indices allowed, stored non-negative)."""
         dest = cfg["incoming_vehicle_destination"]
         if dest is not None:
             if not (_is_int(dest) and -len(EXITS) <= dest < len(EXITS)):
@@ -161,15 +170,11 @@ class RoundaboutScenario:
                       f"it must be None (random) or an int in [{-len(EXITS)}, "
                       f"{len(EXITS) - 1}] indexing {list(EXITS)}")  # fmt: skip
             cfg["incoming_vehicle_destination"] = int(dest) % len(EXITS)
-        if cfg["normalize_reward"] and cfg["collision_reward"] == cfg["high_speed_reward"]:
-            _fail("config", "collision_reward", cfg["collision_reward"],
-                  "with normalize_reward it must differ from high_speed_reward (the "
-                  "normalisation divides by their difference)")  # fmt: skip
 
     def build(self, env_id: str, cfg: dict, checked: bool, bit_exact: bool):
         from jaxhighway.network_env import NetworkEnv, NetworkParams
 
-        net = make_road()
+        net = self.road(cfg)
         spec = net.spec()
         k = int(cfg["controlled_vehicles"])
         env_config = EnvConfig(
@@ -177,7 +182,7 @@ class RoundaboutScenario:
             # highway-env's default observation y range is fixed at the first observation
             # by the observer's road: the agents start on single-lane entries.
             lanes_count=1,
-            vehicles_count=len(TRAFFIC),
+            vehicles_count=self.traffic_slots(cfg),
             controlled_vehicles=k,
             simulation_frequency=cfg["simulation_frequency"],
             policy_frequency=cfg["policy_frequency"],
@@ -191,7 +196,6 @@ class RoundaboutScenario:
             return jnp.asarray(v, f)
 
         weights = {name: scalar(cfg.get(name, 0)) for name in REWARD_TERMS}
-        incoming = cfg["incoming_vehicle_destination"]
         params = NetworkParams(
             lanes=net.table(f),
             obstacles=Obstacles(position=jnp.zeros((0, 2), f), heading=jnp.zeros(0, f)),
@@ -202,12 +206,26 @@ class RoundaboutScenario:
             duration=scalar(cfg["duration"]),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
-            spawn={"incoming_destination": jnp.asarray(-1 if incoming is None else incoming)},
+            spawn=self.spawn_params(cfg, f),
             policy_frequency=cfg["policy_frequency"],
         )
-        routes = route_table(spec, DESTINATIONS)
+        routes = route_table(spec, self.destinations)
         env = NetworkEnv(self, env_config, cfg, spec, checked, bit_exact, routes)
         return env, params
+
+    destinations = DESTINATIONS  # every route's end: the traffic's, then the agents'
+
+    def road(self, cfg: dict) -> RoadNetwork:
+        """The road network of a resolved config."""
+        return make_road()
+
+    def traffic_slots(self, cfg: dict) -> int:
+        return len(TRAFFIC)
+
+    def spawn_params(self, cfg: dict, f) -> dict:
+        """`NetworkParams.spawn`: the configured destination index (-1: random)."""
+        incoming = cfg["incoming_vehicle_destination"]
+        return {"incoming_destination": jnp.asarray(-1 if incoming is None else incoming)}
 
     # ----------------------------------------------------------------- AbstractEnv hooks
     def spawn(self, key, params, env) -> Vehicles:
