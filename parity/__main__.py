@@ -66,8 +66,13 @@ SUITE = {
     # Dense enough that some traffic vehicles find no spot in 10 tries (absent slots).
     "merge-generic-dense": (
         "merge-generic-v0",
-        {"lanes_count": 1, "vehicles_count": 12, "before_merge_length": 60,
-         "converge_merge_length": 40, "parallel_merge_length": 40},
+        {
+            "lanes_count": 1,
+            "vehicles_count": 12,
+            "before_merge_length": 60,
+            "converge_merge_length": 40,
+            "parallel_merge_length": 40,
+        },
     ),  # fmt: skip
     "roundabout-v0": ("roundabout-v0", {}),
     "roundabout-v1": ("roundabout-v1", {}),

@@ -38,7 +38,7 @@ from jaxhighway.network import (
     StraightLane,
 )
 from jaxhighway.scenarios.placement import place_in_turn, place_vehicles, present_first
-from jaxhighway.scenarios.roundabout import AGENT_SPOTS, AGENT_SPEED, RoundaboutScenario
+from jaxhighway.scenarios.roundabout import AGENT_SPEED, AGENT_SPOTS, RoundaboutScenario
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -264,9 +264,7 @@ class RoundaboutGenericScenario(RoundaboutScenario):
                     break
             else:
                 rows.append((0, 0.0, 0.0, 0, 0.0, False))
-        lane_id, s, speed, dest, delta, placed = (
-            [row[c] for row in rows] for c in range(6)
-        )
+        lane_id, s, speed, dest, delta, placed = ([row[c] for row in rows] for c in range(6))
         f = float_dtype()
         return self.vehicles(
             env, params, jnp.asarray(lane_id, jnp.int32), jnp.asarray(np.array(s), f),
