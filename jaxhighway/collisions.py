@@ -320,27 +320,36 @@ def handle_all_pairs(
     vehicles: Vehicles, dt: float, exact: bool = False, direction: Array | None = None
 ) -> Vehicles:
     """`handle_collisions` for the few vehicles of a road-network scenario: every pair
-    (i < j) is pre-checked and SAT-tested at once, and the outcome is applied in
-    highway-env's loop order, unrolled (each vehicle's impact is that of its last
-    will-intersect pair), without the scatters that XLA:CPU runs slowly under vmap.
+    (i < j) is pre-checked and SAT-tested at once, and the outcome is that of highway-env's
+    loop in pair order without the loop: each vehicle's impact is the one of its last
+    will-intersect pair, and vehicle k's pairs come in the order (0, k), ..., (k - 1, k),
+    (k, k + 1), ..., (k, N - 1). An (N, N) selection replaces the unrolled loop, whose
+    N (N - 1) / 2 steps made most of exit-v0's compile time.
 
     Source: highway_env/road/road.py::Road.step, vehicle/objects.py::
     RoadObject.handle_collisions
     """
     v = vehicles
     n = v.speed.shape[0]
-    pairs = listed_pairs(n, tuple(range(n)))
-    if len(pairs[0]) == 0:
+    i, j = listed_pairs(n, tuple(range(n)))
+    if len(i) == 0:
         return v
-    inter, will, trans = _tested_pairs(v, pairs, dt, exact, direction)
-    crashed = [v.crashed[k] for k in range(n)]
-    impact = [v.impact[k] for k in range(n)]
-    has_impact = [v.has_impact[k] for k in range(n)]
-    for p, (a, b) in enumerate(zip(pairs[0], pairs[1], strict=True)):
-        crashed[a], crashed[b] = crashed[a] | inter[p], crashed[b] | inter[p]
-        impact[a] = jnp.where(will[p], trans[p] / 2, impact[a])
-        impact[b] = jnp.where(will[p], -trans[p] / 2, impact[b])
-        has_impact[a], has_impact[b] = has_impact[a] | will[p], has_impact[b] | will[p]
+    inter, will, trans = _tested_pairs(v, (i, j), dt, exact, direction)
+    # Row k, column m: the pair of k and m, as k sees it (static layout).
+    pair = np.zeros((n, n), np.int32)
+    pair[i, j] = pair[j, i] = np.arange(len(i))
+    first = np.zeros((n, n), bool)
+    first[i, j] = True  # k is the pair's first vehicle
+    other = ~np.eye(n, dtype=bool)
+    order = np.where(first, n + np.arange(n)[None, :], np.arange(n)[None, :])
+    hit = inter[pair] & other
+    pending = will[pair] & other
+    push = trans[pair] * np.where(first, 0.5, -0.5)[..., None].astype(trans.dtype)
+    last = jnp.argmax(jnp.where(pending, order, -1), axis=1)
+    impact = jnp.take_along_axis(push, last[:, None, None], axis=1)[:, 0]
+    has = jnp.any(pending, axis=1)
     return v.replace(
-        crashed=jnp.stack(crashed), impact=jnp.stack(impact), has_impact=jnp.stack(has_impact)
+        crashed=v.crashed | jnp.any(hit, axis=1),
+        impact=jnp.where(has[:, None], impact, v.impact),
+        has_impact=v.has_impact | has,
     )
