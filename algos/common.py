@@ -26,6 +26,9 @@ class RunConfig:
     """Episode time limit [s] (None: the env id's default, 40 for highway-v0, 30 for -fast)."""
     multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
     """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
+    observation: Literal["default", "TimeToCollision"] = "default"
+    """Each agent's observation: the env id's own (Kinematics), or highway-env's
+    TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway ids only)."""
 
     # RUN
     seed: int = 0
@@ -43,6 +46,9 @@ def env_config(config: Any) -> dict[str, Any]:
         ),
         "multi_agent_termination": config.multi_agent_termination,
     }
+    if config.observation != "default":
+        cfg["observation"] = {"type": "MultiAgentObservation",
+                              "observation_config": {"type": config.observation}}  # fmt: skip
     if config.lanes_count is not None:
         cfg["lanes_count"] = config.lanes_count
     if config.duration is not None:

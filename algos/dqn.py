@@ -115,21 +115,23 @@ class Config(RunConfig):
 
 
 class QNetwork(nn.Module):
-    """MLP on the flattened Kinematics observation -> one Q-value per action."""
+    """MLP on the flattened observation (its last `obs_ndim` axes) -> one Q-value per
+    action."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (256, 256)
+    obs_ndim: int = 2
 
     @nn.compact
     def __call__(self, x):
-        x = x.reshape((*x.shape[:-2], -1))
+        x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
         for width in self.hidden_sizes:
             x = nn.relu(nn.Dense(width)(x))
         return nn.Dense(self.action_dim)(x)
 
 
-def make_network(config: Config, num_actions: int) -> QNetwork:
-    return QNetwork(num_actions, tuple(config.hidden_sizes))
+def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> QNetwork:
+    return QNetwork(num_actions, tuple(config.hidden_sizes), obs_ndim)
 
 
 def greedy_action(network: QNetwork, params: Any, obs: jax.Array) -> jax.Array:
@@ -257,8 +259,8 @@ def make_train_fns(config: Config) -> TrainFns:
     num_actors = num_envs * num_agents
     _check(config, num_actors)
     num_iterations = config.total_timesteps // num_envs
-    network = make_network(config, env.num_actions)
-    obs_shape = env.observation_shape[1:]  # (obs_vehicles, num_features)
+    network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
+    obs_shape = env.observation_shape[1:]  # one agent's
     float_dtype = jnp.float32
     buffer = fbx.make_item_buffer(
         max_length=config.buffer_size,

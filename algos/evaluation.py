@@ -46,7 +46,8 @@ def make_policy(config: Config) -> Callable[[Any, jax.Array, jax.Array, jax.Arra
     random, 2 always IDLE) and may be traced."""
     algo = algo_of(config)
     env, _ = algo.make_env(config)
-    network = algo.make_network(config, env.num_actions)
+    obs_ndim = len(env.env_config.single_observation_shape)
+    network = algo.make_network(config, env.num_actions, obs_ndim)
 
     def act(network_params, obs, key, policy_id):
         greedy = algo.greedy_action(network, network_params, obs)
@@ -210,7 +211,8 @@ def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
         env, _ = algo.make_env(config)
     except (KeyError, TypeError, ValueError, NotImplementedError) as e:
         raise CheckpointError(f"{config_file} is not a valid {name} config: {e}") from None
-    network = algo.make_network(config, env.num_actions)
+    obs_ndim = len(env.env_config.single_observation_shape)
+    network = algo.make_network(config, env.num_actions, obs_ndim)
     obs = jnp.zeros((1, *env.observation_shape[1:]))
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     template = jax.vmap(lambda k: network.init(k, obs))(keys)

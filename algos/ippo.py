@@ -120,27 +120,29 @@ class MLP(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """Separate actor and critic MLPs on the flattened Kinematics observation."""
+    """Separate actor and critic MLPs on the flattened observation (its last `obs_ndim`
+    axes: 2 for Kinematics, 3 for TimeToCollision)."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (128, 128)
     activation: str = "tanh"
+    obs_ndim: int = 2
 
     def setup(self):
         self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
         self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
 
     def __call__(self, x):
-        x = x.reshape((*x.shape[:-2], -1))
+        x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
         return distrax.Categorical(logits=self.actor(x)), self.critic(x)[..., 0]
 
     def value(self, x):
-        """Critic only, (..., obs_vehicles, num_features) -> (...)."""
-        return self.critic(x.reshape((*x.shape[:-2], -1)))[..., 0]
+        """Critic only, (..., *observation shape) -> (...)."""
+        return self.critic(x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1)))[..., 0]
 
 
-def make_network(config: Config, num_actions: int) -> ActorCritic:
-    return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation)
+def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> ActorCritic:
+    return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation, obs_ndim)
 
 
 def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Array:
@@ -248,8 +250,8 @@ def make_train_fns(config: Config) -> TrainFns:
         raise ValueError(
             f"batch {batch_size} not divisible by num_minibatches={config.num_minibatches}"
         )
-    network = make_network(config, env.num_actions)
-    obs_shape = env.observation_shape[1:]  # (obs_vehicles, num_features)
+    network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
+    obs_shape = env.observation_shape[1:]  # one agent's
 
     def linear_schedule(count):
         frac = 1.0 - (count // (config.num_minibatches * config.update_epochs)) / num_updates

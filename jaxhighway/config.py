@@ -35,6 +35,8 @@ KINEMATICS_DEFAULTS = {
     "include_obstacles": True,
 }
 
+TTC_DEFAULTS = {"type": "TimeToCollision", "horizon": 10}
+
 DISCRETE_META_DEFAULTS = {
     "type": "DiscreteMetaAction",
     "longitudinal": True,
@@ -259,6 +261,14 @@ def _resolve_kinematics(inner: dict) -> dict:
     return cfg
 
 
+def _resolve_ttc(inner: dict) -> dict:
+    where = "observation"
+    _check_keys(inner, TTC_DEFAULTS, where)
+    cfg = {**copy.deepcopy(TTC_DEFAULTS), **inner}
+    cfg["horizon"] = _real(cfg, "horizon", positive=True, where=where)
+    return cfg
+
+
 # --------------------------------------------------------------------------- action
 def _resolve_discrete_meta(inner: dict) -> dict:
     where = "action"
@@ -288,7 +298,11 @@ def _resolve_discrete_meta(inner: dict) -> dict:
 
 
 # highway-env type name -> resolver of its options, for each of the two config dicts.
-OBSERVATION_TYPES = {"Kinematics": _resolve_kinematics, "ExitObservation": _resolve_kinematics}
+OBSERVATION_TYPES = {
+    "Kinematics": _resolve_kinematics,
+    "ExitObservation": _resolve_kinematics,
+    "TimeToCollision": _resolve_ttc,
+}
 ACTION_TYPES = {"DiscreteMetaAction": _resolve_discrete_meta}
 
 
@@ -343,8 +357,19 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
     kind = obs.get("observation_config", obs)["type"]
     allowed = getattr(scenario, "observation_types", ("Kinematics",))
     if kind not in allowed:
-        raise ValueError(f"observation type {kind!r} is not available on {env_id}; allowed: "
-                         f"{list(allowed)}")  # fmt: skip
+        message = f"observation type {kind!r} is not available on {env_id}; allowed: " + str(
+            list(allowed)
+        )
+        if kind == "ExitObservation":  # needs exit-v0's exit lane, in highway-env too
+            raise ValueError(message)
+        raise NotImplementedError(message + " (highway-env has it: not ported to this road yet)")
+    if kind == "TimeToCollision":
+        from jaxhighway.time_to_collision import time_bins
+
+        horizon = obs.get("observation_config", obs)["horizon"]
+        if time_bins(horizon, cfg["policy_frequency"]) < 1:
+            _fail("observation", "horizon", horizon,
+                  "it must hold at least one env step (1 / policy_frequency s)")  # fmt: skip
     scenario.validate(cfg)
     return cfg
 

@@ -21,6 +21,7 @@ from jaxhighway.observations import observe_kinematics
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
 from jaxhighway.scenarios.highway import spawn_vehicles
+from jaxhighway.time_to_collision import observe_ttc
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import compiler_options, float_dtype
 
@@ -87,8 +88,7 @@ class Env:
 
     @property
     def observation_shape(self) -> tuple[int, ...]:
-        c = self.env_config
-        single = (c.obs_vehicles_count, len(c.obs_features))
+        single = self.env_config.single_observation_shape
         return (self.num_agents, *single) if self.multi_agent else single
 
     @property
@@ -229,15 +229,28 @@ class HighwayEnv(Env):
             time=jnp.zeros((), float_dtype()),
             steps=jnp.zeros((), jnp.int32),
         )
-        return self.observe(state), state
+        return self.observe(state, params), state
 
     def observe(self, state: EnvState, params: EnvParams | None = None) -> Array:
-        """Kinematics observation of every agent, or of the first controlled vehicle only
-        (no agent axis) in single-agent mode, as highway-env (`params` is unused here)."""
-        observers = self.controlled if self.multi_agent else self.controlled[:1]
-        obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
-            state.vehicles, jnp.asarray(observers), self.env_config, self.bit_exact
-        )
+        """The observation of every agent, or of the first controlled vehicle only (no
+        agent axis) in single-agent mode, as highway-env (`params`: the speed grid of
+        TimeToCollision; Kinematics does not read it)."""
+        c = self.env_config
+        observers = jnp.asarray(self.controlled if self.multi_agent else self.controlled[:1])
+        if c.obs_type == "TimeToCollision":
+            if params is None:
+                raise ValueError("the TimeToCollision observation needs params (target_speeds)")
+
+            def one(observer):
+                return observe_ttc(state.vehicles, observer, params.target_speeds,
+                                   c.lanes_count, c.ttc_bins, c.policy_frequency,
+                                   self.bit_exact)  # fmt: skip
+
+            obs = jax.vmap(one)(observers)
+        else:
+            obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
+                state.vehicles, observers, c, self.bit_exact
+            )
         return obs if self.multi_agent else obs[0]
 
     def _simulate(self, vehicles: Vehicles, params: EnvParams) -> tuple[Vehicles, Array]:
@@ -308,7 +321,7 @@ class HighwayEnv(Env):
         vehicles = apply_meta_action(state.vehicles, self.controlled, ids, params, c)
         vehicles, exhaustive = self._simulate(vehicles, params)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
-        obs = self.observe(state)
+        obs = self.observe(state, params)
         components = reward_components(vehicles, self.controlled, params, c.lanes_count)
         reward = combine_rewards(components, params)
         on_road = components["on_road_reward"] > 0

@@ -40,6 +40,8 @@ class EnvConfig:
             (road networks: first); None for the highway's interleaved spawn order.
         observer_x_lane: ExitObservation's lane: the observer's row holds its s on this
             lane (global lane id) instead of its x; -1 for Kinematics.
+        obs_type: "Kinematics" (also ExitObservation) or "TimeToCollision" (whose grid
+            has `ttc_bins` time bins; the Kinematics fields then hold their defaults).
     """
 
     env_id: str
@@ -66,6 +68,20 @@ class EnvConfig:
     include_obstacles: bool = True
     controlled_slots: tuple[int, ...] | None = None
     observer_x_lane: int = -1
+    obs_type: str = "Kinematics"
+    ttc_bins: int = 0
+
+    @property
+    def single_observation_shape(self) -> tuple[int, ...]:
+        """One agent's observation shape."""
+        if self.obs_type == "TimeToCollision":
+            return (3, 3, self.ttc_bins)
+        return (self.obs_vehicles_count, len(self.obs_features))
+
+    @property
+    def observation_bounds(self) -> tuple[float, float]:
+        """highway-env's observation space bounds (Kinematics: unbounded, as its Box)."""
+        return (0.0, 1.0) if self.obs_type == "TimeToCollision" else (-float("inf"), float("inf"))
 
     @property
     def num_vehicles(self) -> int:
@@ -269,8 +285,18 @@ def interface_fields(cfg: dict) -> dict:
     act = cfg["action"]
     multi_act = act["type"] == "MultiAgentAction"
     act = act["action_config"] if multi_act else act
+    obs_type = "TimeToCollision" if obs["type"] == "TimeToCollision" else "Kinematics"
+    ttc_bins = 0
+    if obs_type == "TimeToCollision":
+        from jaxhighway.config import KINEMATICS_DEFAULTS
+        from jaxhighway.time_to_collision import time_bins
+
+        ttc_bins = time_bins(obs["horizon"], cfg["policy_frequency"])
+        obs = KINEMATICS_DEFAULTS
     fr = obs["features_range"]
     return dict(
+        obs_type=obs_type,
+        ttc_bins=ttc_bins,
         multi_agent_action=multi_act,
         multi_agent_observation=multi_obs,
         multi_agent_termination=cfg["multi_agent_termination"],

@@ -116,13 +116,13 @@ def test_unknown_features_name_the_allowed_ones():
 
 @pytest.mark.parametrize("config,fragments", [
     ({"observation": {"type": "OccupancyGrid"}}, ["OccupancyGrid", "Kinematics"]),
-    ({"observation": {"type": "TimeToCollision"}}, ["TimeToCollision", "Kinematics"]),
+    ({"observation": {"type": "LidarObservation"}}, ["LidarObservation", "Kinematics"]),
     ({"observation": {"type": "GrayscaleObservation"}}, ["GrayscaleObservation", "Kinematics"]),
     ({"action": {"type": "ContinuousAction"}}, ["ContinuousAction", "DiscreteMetaAction"]),
     ({"action": {"type": "DiscreteAction"}}, ["DiscreteAction", "DiscreteMetaAction"]),
     ({"action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}}},
      ["ContinuousAction"]),
-], ids=["occupancy", "ttc", "grayscale", "continuous", "discrete",
+], ids=["occupancy", "lidar", "grayscale", "continuous", "discrete",
         "multi_continuous"])  # fmt: skip
 def test_unsupported_features_and_types(config, fragments):
     _raises(NotImplementedError, config, *fragments)

@@ -30,7 +30,8 @@ from jaxhighway.utils import compiler_options
 def single_spaces(env: HighwayEnv) -> tuple[spaces.Space, spaces.Space]:
     """highway-env's observation and action spaces for one controlled vehicle."""
     c = env.env_config
-    obs = spaces.Box(-np.inf, np.inf, (c.obs_vehicles_count, len(c.obs_features)), np.float32)
+    low, high = c.observation_bounds
+    obs = spaces.Box(low, high, c.single_observation_shape, np.float32)
     return obs, spaces.Discrete(env.num_actions)
 
 

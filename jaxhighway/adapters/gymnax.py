@@ -101,9 +101,10 @@ class _GymnaxBase(Environment):
         return self.env.num_actions
 
     def observation_space(self, params: EnvParams | None = None) -> Box:
-        """Kinematics features, (obs_vehicles, features) or (agents, obs_vehicles, features);
-        unbounded, as highway-env declares it."""
-        return Box(-jnp.inf, jnp.inf, self.env.observation_shape, jnp.float32)
+        """The observation, with an agent axis first in multi-agent mode; bounded as
+        highway-env declares it (Kinematics: unbounded; TimeToCollision: [0, 1])."""
+        low, high = self.env.env_config.observation_bounds
+        return Box(low, high, self.env.observation_shape, jnp.float32)
 
     def action_space(self, params: EnvParams | None = None) -> Discrete:
         """DiscreteMetaAction ids (per agent with a multi-agent config)."""

@@ -33,6 +33,7 @@ its wrappers (`jaxmarl.wrappers.baselines`) run with only the env line changed:
 """
 
 import io
+import math
 import sys
 from functools import partial
 
@@ -134,13 +135,14 @@ class JaxMARLHighway(MultiAgentEnv):
         self.flatten_obs = flatten_obs
         self.final_observation = final_observation
         c = env.env_config
-        vf = (c.obs_vehicles_count, len(c.obs_features))
-        self.obs_shape = (vf[0] * vf[1],) if flatten_obs else vf
+        single = c.single_observation_shape
+        self.obs_shape = (math.prod(single),) if flatten_obs else single
         self.num_actions = env.num_actions
-        # highway-env's Kinematics Box is unbounded too (normalised features may exceed 1).
-        self.observation_spaces = {
-            a: Box(-jnp.inf, jnp.inf, self.obs_shape, jnp.float32) for a in self.agents
-        }
+        # highway-env's bounds (its Kinematics Box is unbounded: normalised features may
+        # exceed 1).
+        low, high = c.observation_bounds
+        self.observation_spaces = {a: Box(low, high, self.obs_shape, jnp.float32)
+                                   for a in self.agents}  # fmt: skip
         self.action_spaces = {a: Discrete(self.num_actions) for a in self.agents}
 
     # ------------------------------------------------------------------ metadata
@@ -165,7 +167,7 @@ class JaxMARLHighway(MultiAgentEnv):
         return jnp.stack([jnp.reshape(jnp.asarray(actions[a]), ()) for a in self.agents])
 
     def _shape_obs(self, obs: Array) -> Array:
-        """(K, V, F) -> (K, *obs_shape)."""
+        """(K, *observation shape) -> (K, *obs_shape)."""
         return obs.reshape((self.num_agents, *self.obs_shape))
 
     # ------------------------------------------------------------------ MultiAgentEnv API

@@ -111,6 +111,7 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
 
 
 class HighwayScenario:
+    observation_types = ("Kinematics", "TimeToCollision")
     name = "highway"
     ids = ("highway-v0", "highway-fast-v0")
 
