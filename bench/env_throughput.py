@@ -147,6 +147,16 @@ ENV_CASES: dict[str, dict[str, Any]] = {
     "roundabout-v0": _case("roundabout-v0", envpool_side_task="Roundabout-v0", **MERGE_TUNING),
     "roundabout-v1": _case("roundabout-v1", envpool_side_task="Roundabout-v1", **MERGE_TUNING),
     "exit-v0": _case("exit-v0", envpool_side_task="Exit-v0", **MERGE_TUNING),
+    # EnvPool has no generic variants: highway-env is the only peer.
+    "merge-generic-v0": _case("merge-generic-v0", **MERGE_TUNING),
+    "roundabout-generic-v0": _case("roundabout-generic-v0", **MERGE_TUNING),
+    "highway-fast-v0-ttc": _case(
+        "highway-fast-v0",
+        label="highway-fast-v0, TimeToCollision observation",
+        config={"observation": {"type": "TimeToCollision"}},
+        highway_env_steps=100,
+        steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
+    ),
 }
 CASE_LABELS = {name: spec["label"] for name, spec in ENV_CASES.items()}
 DEFAULT_CASES = [name for name, spec in ENV_CASES.items() if spec["default"]]

@@ -58,6 +58,13 @@ SUITE = {
     # Two controlled vehicles with a single-agent action and observation: highway-env
     # drives, observes and rewards the first only; the second keeps its targets.
     "2-controlled-single-action": ("highway-v0", {"controlled_vehicles": 2, "vehicles_count": 10}),
+    # The TimeToCollision observation (3 x 3 x 10 grid at 1 Hz), single- and multi-agent.
+    "highway-ttc": ("highway-v0", {"observation": {"type": "TimeToCollision"}}),
+    "multi-agent-ttc": (
+        "highway-v0",
+        {**MULTI_AGENT, "observation": {"type": "MultiAgentObservation",
+                                        "observation_config": {"type": "TimeToCollision"}}},
+    ),  # fmt: skip
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),

@@ -4,6 +4,7 @@ headings, speeds, lanes, targets, timers, exponents, routes, ...) and the observ
 
     python -m parity.reset_equality --seeds 200 --bit-exact
     python -m parity.reset_equality --env-ids roundabout-v0 exit-v0 --seeds 50
+    python -m parity.reset_equality --env-ids merge-generic-v0 --config '{"vehicles_count": 12}'
 
 Runs in float64; with --bit-exact jaxhighway rounds as NumPy (`bit_exact=True`), where
 every seed should be bit-equal. Prints a table and writes it as JSON and Markdown.
@@ -30,14 +31,16 @@ import jaxhighway  # noqa: E402
 DEFAULT_IDS = ("highway-v0", "merge-v0", "roundabout-v0", "exit-v0")
 
 
-def compare_reset(env_id: str, seed: int, bit_exact: bool) -> tuple[bool, float]:
+def compare_reset(
+    env_id: str, seed: int, bit_exact: bool, config: dict | None = None
+) -> tuple[bool, float]:
     """(bit-equal, max abs difference) of jaxhighway's seeded reset and highway-env's."""
     import gymnasium as gym
     import highway_env  # noqa: F401
 
     from parity.state_translate import from_highway_env
 
-    hw = gym.make(env_id)
+    hw = gym.make(env_id, config=config or {})
     obs_hw, _ = hw.reset(seed=seed)
     env, params, want = from_highway_env(hw, bit_exact=bit_exact)
     obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
@@ -60,6 +63,8 @@ def main(argv=None) -> list[dict]:
     parser.add_argument("--seeds", type=int, default=200)
     parser.add_argument("--seed0", type=int, default=0)
     parser.add_argument("--bit-exact", action="store_true")
+    parser.add_argument("--config", type=json.loads, default=None,
+                        help="a highway-env config dict (JSON) for every id")  # fmt: skip
     parser.add_argument("--out", default=None, help="write <out>.json and <out>.md")
     args = parser.parse_args(argv)
     if args.seeds < 1:
@@ -68,19 +73,21 @@ def main(argv=None) -> list[dict]:
     for env_id in args.env_ids:
         start, equal, worst = time.time(), 0, 0.0
         for seed in range(args.seed0, args.seed0 + args.seeds):
-            same, diff = compare_reset(env_id, seed, args.bit_exact)
+            same, diff = compare_reset(env_id, seed, args.bit_exact, args.config)
             equal += same
             worst = max(worst, diff)
-        rows.append({"env_id": env_id, "bit_exact": args.bit_exact, "seeds": args.seeds,
+        rows.append({"env_id": env_id, "config": args.config or {},
+                     "bit_exact": args.bit_exact, "seeds": args.seeds,
                      "bit_equal_seeds": equal, "max_abs_difference": worst,
                      "wall_s": round(time.time() - start, 1)})  # fmt: skip
         print(f"{env_id}: {equal}/{args.seeds} seeds bit-equal, max |difference| {worst:.1e}",
               flush=True)  # fmt: skip
-    table = ["| env id | mode | seeds | bit-equal seeds | max abs difference |",
-             "|---|---|---:|---:|---:|"]  # fmt: skip
+    table = ["| env id | config | mode | seeds | bit-equal seeds | max abs difference |",
+             "|---|---|---|---:|---:|---:|"]  # fmt: skip
     for r in rows:
         mode = "bit-exact" if r["bit_exact"] else "default float64"
-        table.append(f"| {r['env_id']} | {mode} | {r['seeds']} | {r['bit_equal_seeds']} | "
+        table.append(f"| {r['env_id']} | {json.dumps(r['config']) if r['config'] else 'default'} "
+                     f"| {mode} | {r['seeds']} | {r['bit_equal_seeds']} | "
                      f"{r['max_abs_difference']:.1e} |")  # fmt: skip
     print("\n".join(table))
     if args.out:

@@ -2,6 +2,7 @@
 with retries (absent slots where a vehicle finds no spot), lock-step with highway-env,
 the seeded reset, config errors."""
 
+import helpers as H
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -68,20 +69,13 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seed):
 
 @pytest.mark.parametrize("env_id", list(DENSE))
 def test_reset_from_highway_seed_is_highway_envs_reset(x64, env_id):
-    """Absent slots included, and the dense configs do leave some out."""
-    from parity import from_highway_env
-
+    """Absent slots included, and the dense configs do leave some out (bit for bit in
+    bit-exact mode: `python -m parity.reset_equality`)."""
     absent = 0
     for seed in range(2):
         for config in ({}, DENSE[env_id]):
             hw = _highway_env(env_id, config)
-            obs_hw, _ = hw.reset(seed=seed)
-            env, params, want = from_highway_env(hw)
-            obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
-            # (bit for bit in bit-exact mode: `python -m parity.reset_equality`)
-            for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
-                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(np.asarray(obs), obs_hw, rtol=0, atol=1e-7)
+            state = H.seeded_reset_against_highway_env(hw, seed)
             present = np.asarray(state.vehicles.present)
             assert present.sum() == len(hw.unwrapped.road.vehicles)
             absent += int((~present).sum())

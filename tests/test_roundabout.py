@@ -1,6 +1,7 @@
 """roundabout-v0 / roundabout-v1: the road, routes (planning, following, popping),
 lock-step with highway-env, the seeded reset, intentions, multi-agent, config."""
 
+import helpers as H
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -94,17 +95,9 @@ def test_lockstep_with_highway_env(x64, env_id, policy, seeds):
 
 
 def test_reset_from_highway_seed_is_highway_envs_reset(x64):
-    from parity import from_highway_env
-
     for seed in range(8):
         for config in ({}, {"incoming_vehicle_destination": 1}):
-            hw = _highway_env(config=config)
-            obs_hw, _ = hw.reset(seed=seed)
-            env, params, want = from_highway_env(hw)
-            obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
-            for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
-                np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=1e-12)
-            np.testing.assert_allclose(np.asarray(obs), obs_hw, rtol=0, atol=1e-7)
+            H.seeded_reset_against_highway_env(_highway_env(config=config), seed)
 
 
 def test_intentions_point_to_the_route_end(x64):
