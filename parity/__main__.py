@@ -62,8 +62,13 @@ SUITE = {
     "highway-ttc": ("highway-v0", {"observation": {"type": "TimeToCollision"}}),
     "multi-agent-ttc": (
         "highway-v0",
-        {**MULTI_AGENT, "observation": {"type": "MultiAgentObservation",
-                                        "observation_config": {"type": "TimeToCollision"}}},
+        {
+            **MULTI_AGENT,
+            "observation": {
+                "type": "MultiAgentObservation",
+                "observation_config": {"type": "TimeToCollision"},
+            },
+        },
     ),  # fmt: skip
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
