@@ -39,6 +39,7 @@ from jaxhighway.params import (
 from jaxhighway.road_following import topology
 from jaxhighway.routes import RouteTable, destination_direction
 from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
+from jaxhighway.time_to_collision import connected_roads, observe_ttc_network
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -180,6 +181,14 @@ class NetworkEnv(Env):
         self.spec = spec
         # Whether a spawn may leave traffic slots empty (`Vehicles.present`).
         self.partial_spawn = bool(getattr(scenario, "partial_spawn", False))
+        self.connected_roads = None
+        if config.obs_type == "TimeToCollision":
+            if route_table is not None:  # highway-env follows the observer's route
+                raise NotImplementedError(
+                    f"TimeToCollision on {config.env_id}, whose vehicles follow routes, is "
+                    "not supported yet"
+                )
+            self.connected_roads = jnp.asarray(connected_roads(spec))
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
         super().__init__(config, resolved, checked, bit_exact)
@@ -198,12 +207,24 @@ class NetworkEnv(Env):
         return self.observe(state, params), state
 
     def observe(self, state: EnvState, params: NetworkParams) -> Array:
-        """Kinematics observation of every agent (or of the first controlled vehicle only,
+        """The observation of every agent (or of the first controlled vehicle only,
         without an agent axis, in single-agent mode)."""
-        observers = self.controlled if self.multi_agent else self.controlled[:1]
-        obs = jax.vmap(self._observe_one, in_axes=(None, None, 0))(
-            state.vehicles, params, jnp.asarray(observers)
-        )
+        c = self.env_config
+        observers = jnp.asarray(self.controlled if self.multi_agent else self.controlled[:1])
+        if c.obs_type == "TimeToCollision":
+
+            def one(observer):
+                return observe_ttc_network(
+                    state.vehicles, observer, int(self.controlled[0]), params.lanes,
+                    self.topology, self.connected_roads, params.target_speeds, c.ttc_bins,
+                    c.policy_frequency, self.bit_exact,
+                )  # fmt: skip
+
+            obs = jax.vmap(one)(observers)
+        else:
+            obs = jax.vmap(self._observe_one, in_axes=(None, None, 0))(
+                state.vehicles, params, observers
+            )
         return obs if self.multi_agent else obs[0]
 
     def _observe_one(self, v: Vehicles, params: NetworkParams, observer: Array) -> Array:

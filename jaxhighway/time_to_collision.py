@@ -11,11 +11,14 @@ axis is clamped at its ends): (3, 3, T) float32, axes (slower / same / faster, l
 current / right lane, time bin).
 """
 
+import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
 from jaxhighway.constants import LENGTH
 from jaxhighway.kinematics import heading_direction
+from jaxhighway.lanes import local_coordinates
 from jaxhighway.numerics import dot2
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import not_zero
@@ -28,6 +31,79 @@ WINDOW = 3  # speeds and lanes kept around the observer's
 def time_bins(horizon: float, policy_frequency: float) -> int:
     """T = int(horizon / (1 / policy_frequency)), highway-env's grid depth."""
     return int(horizon / (1 / policy_frequency))
+
+
+def connected_roads(spec, depth: int = 3) -> np.ndarray:
+    """(D, D) bool: whether road j is "connected" to road i for an observer without a
+    route (`RoadNetwork.is_connected_road(l_i, l_j, route=None, depth=3)`): the same road,
+    a road ending where road i starts, or recursively one of those from the roads leaving
+    road i's end, `depth` roads ahead. Host side, in `RoadSpec.roads` order.
+
+    Source: highway_env/road/road.py::RoadNetwork.is_connected_road
+    """
+    roads = list(spec.roads)
+    leaving = {}
+    for f, t in roads:
+        leaving.setdefault(f, []).append((f, t))
+
+    def connected(road, other, d):
+        if other == road or other[1] == road[0]:
+            return True
+        return d > 0 and any(connected(nxt, other, d - 1) for nxt in leaving.get(road[1], []))
+
+    return np.array([[connected(a, b, depth) for b in roads] for a in roads], bool)
+
+
+def ttc_window(
+    distance: Array,
+    projected: Array,
+    speed: Array,
+    candidate: Array,
+    target_lane: Array,
+    speed_index: Array,
+    lane: Array,
+    road_lanes: Array,
+    target_speeds: Array,
+    bins: int,
+    policy_frequency: float,
+) -> Array:
+    """The observer's 3 x 3 window of highway-env's TTC grid, (3, 3, bins) float32.
+
+    Args:
+        distance: (N,) [m] each vehicle's lane distance from the observer (on its lane).
+        projected: (N,) [m/s] each vehicle's speed along the observer's heading.
+        speed: (N,) [m/s] each vehicle's speed (one at exactly the ego speed is skipped).
+        candidate: (N,) bool, the vehicles that count (not the observer; on a connected
+            road; present).
+        target_lane: (N,) int, the grid lane each marks, -1 for every lane (a road with
+            another lane count).
+        speed_index, lane: () the observer's MDP speed index and lane id on its road.
+        road_lanes: () lanes of the first controlled vehicle's road (the grid's width).
+        target_speeds: (V,) [m/s]; bins: T; policy_frequency: [Hz] (a bin is one step).
+    """
+    f = speed.dtype
+    num_speeds = target_speeds.shape[0]
+    quantization = 1 / policy_frequency  # highway-env's float, divided by below
+    # The three ego speeds of the window (the speed axis clamped at both ends).
+    rows = jnp.clip(speed_index + jnp.arange(WINDOW) - WINDOW // 2, 0, num_speeds - 1)
+    ego_speed = target_speeds[rows].astype(f)  # (3,)
+    valid = candidate[None, :] & (ego_speed[:, None] != speed[None, :])  # (3, N)
+    closing = not_zero(ego_speed[:, None] - projected[None, :])  # (3, N)
+    time = jnp.arange(bins, dtype=f)
+    marks = jnp.zeros((WINDOW, speed.shape[0], bins), f)
+    for offset, cost in COLLISION_POINTS:
+        ttc = (distance[None, :] + offset) / closing  # (3, N)
+        scaled = ttc / quantization
+        hit = valid & (ttc >= 0)
+        # int() and ceil() of the scaled ttc, compared as floats (no int overflow).
+        on_bin = (jnp.floor(scaled)[..., None] == time) | (jnp.ceil(scaled)[..., None] == time)
+        marks = jnp.maximum(marks, jnp.where(hit[..., None] & on_bin, cost, 0.0).astype(f))
+    # The three lanes of the window; lanes off the grid read 1 (certain collision).
+    lanes = lane + jnp.arange(WINDOW) - WINDOW // 2  # (3,)
+    marked = (target_lane[None, :] == lanes[:, None]) | (target_lane[None, :] < 0)  # (3, N)
+    grid = jnp.max(jnp.where(marked[None, :, :, None], marks[:, None], 0.0), axis=2)
+    on_grid = (lanes >= 0) & (lanes < road_lanes)
+    return jnp.where(on_grid[None, :, None], grid, 1.0).astype(jnp.float32)
 
 
 def observe_ttc(
@@ -51,42 +127,63 @@ def observe_ttc(
         exact: NumPy's rounding of the heading dot product (`jaxhighway.numerics`).
 
     On the straight road every vehicle is on the observer's road with as many lanes, so
-    each prediction marks the other vehicle's own lane only. A vehicle at exactly the
-    ego speed is skipped, as are predictions in the past (ttc < 0) or beyond the horizon.
+    each prediction marks the other vehicle's own lane only.
 
     Source: highway_env/envs/common/finite_mdp.py::compute_ttc_grid,
     envs/common/observation.py::TimeToCollisionObservation.observe
     """
     v = vehicles
-    f = v.speed.dtype
-    n = v.speed.shape[0]
-    num_speeds = target_speeds.shape[0]
-    quantization = 1 / policy_frequency  # highway-env's float, divided by below
     direction = heading_direction(v.heading, exact)
-    # The other vehicles' lane distance (s on the observer's lane: x, as the lanes start
-    # at x = 0 along +x) and their speed projected on the observer's heading.
-    distance = v.position[:, 0] - v.position[observer, 0]  # (N,)
+    # s on the observer's lane is x (the lanes start at x = 0 along +x).
+    distance = v.position[:, 0] - v.position[observer, 0]
     d_obs = direction[observer]
     projected = v.speed * dot2(direction[:, 0], direction[:, 1], d_obs[0], d_obs[1], exact)
-    others = jnp.arange(n) != observer
-    # The three ego speeds of the window (the speed axis clamped at both ends).
-    rows = jnp.clip(v.speed_index[observer] + jnp.arange(WINDOW) - WINDOW // 2, 0, num_speeds - 1)
-    ego_speed = target_speeds[rows].astype(f)  # (3,)
-    valid = others[None, :] & (ego_speed[:, None] != v.speed[None, :])  # (3, N)
-    closing = not_zero(ego_speed[:, None] - projected[None, :])  # (3, N)
-    time = jnp.arange(bins, dtype=f)
-    marks = jnp.zeros((WINDOW, n, bins), f)
-    for offset, cost in COLLISION_POINTS:
-        ttc = (distance[None, :] + offset) / closing  # (3, N)
-        scaled = ttc / quantization
-        hit = valid & (ttc >= 0)
-        # int() and ceil() of the scaled ttc, compared as floats (no int overflow).
-        on_bin = (jnp.floor(scaled)[..., None] == time) | (jnp.ceil(scaled)[..., None] == time)
-        marks = jnp.maximum(marks, jnp.where(hit[..., None] & on_bin, cost, 0.0).astype(f))
-    # The three lanes of the window; lanes off the road read 1 (certain collision).
-    lanes = v.lane_index[observer] + jnp.arange(WINDOW) - WINDOW // 2  # (3,)
-    same_lane = v.lane_index[None, :] == lanes[:, None]  # (lanes 3, N)
-    grid = jnp.max(jnp.where(same_lane[None, :, :, None], marks[:, None], 0.0), axis=2)
-    on_road = (lanes >= 0) & (lanes < lanes_count)
-    grid = jnp.where(on_road[None, :, None], grid, 1.0)
-    return grid.astype(jnp.float32)
+    others = jnp.arange(v.speed.shape[0]) != observer
+    return ttc_window(
+        distance, projected, v.speed, others, v.lane_index, v.speed_index[observer],
+        v.lane_index[observer], lanes_count, target_speeds, bins, policy_frequency,
+    )  # fmt: skip
+
+
+def observe_ttc_network(
+    vehicles: Vehicles,
+    observer: Array,
+    first_agent: int,
+    lanes,
+    topo,
+    connected: Array,
+    target_speeds: Array,
+    bins: int,
+    policy_frequency: float,
+    exact: bool = False,
+) -> Array:
+    """TimeToCollision observation of one observer on a road network whose observers
+    have no route, (3, 3, bins) float32: vehicles count on the observer's road, a road
+    ending where it starts, or such roads up to 3 roads ahead (`connected`, (D, D)); a
+    vehicle on a road with as many lanes as the observer's marks its own lane id, one on
+    another road every lane; the grid is as wide as the first controlled vehicle's road.
+
+    Args:
+        vehicles, observer, target_speeds, bins, policy_frequency, exact: as `observe_ttc`.
+        first_agent: slot of the first controlled vehicle (highway-env's `env.vehicle`).
+        lanes: the `LaneTable`; topo: the `RoadTopology`.
+
+    Source: highway_env/envs/common/finite_mdp.py::compute_ttc_grid
+    """
+    v = vehicles
+    own = jax.tree.map(lambda a: a[v.lane_index[observer]], lanes)
+    s, _ = local_coordinates(own, v.position, exact)
+    direction = heading_direction(v.heading, exact)
+    d_obs = direction[observer]
+    projected = v.speed * dot2(direction[:, 0], direction[:, 1], d_obs[0], d_obs[1], exact)
+    road = topo.road[v.lane_index]  # (N,)
+    count = topo.road_count[road]
+    candidate = (jnp.arange(v.speed.shape[0]) != observer) & connected[road[observer], road]
+    if v.present is not None:
+        candidate = candidate & v.present
+    target_lane = jnp.where(count == count[observer], topo.lane_local[v.lane_index], -1)
+    return ttc_window(
+        s - s[observer], projected, v.speed, candidate, target_lane, v.speed_index[observer],
+        topo.lane_local[v.lane_index[observer]], count[first_agent], target_speeds, bins,
+        policy_frequency,
+    )  # fmt: skip

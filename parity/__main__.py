@@ -86,6 +86,11 @@ SUITE = {
             "parallel_merge_length": 40,
         },
     ),  # fmt: skip
+    "merge-ttc": ("merge-v0", {"observation": {"type": "TimeToCollision"}}),
+    "merge-generic-ttc": (
+        "merge-generic-v1",
+        {"observation": {"type": "TimeToCollision"}, "lanes_count": 3, "vehicles_count": 8},
+    ),
     "roundabout-v0": ("roundabout-v0", {}),
     "roundabout-v1": ("roundabout-v1", {}),
     "roundabout-generic-v0": ("roundabout-generic-v0", {}),

@@ -30,6 +30,9 @@ MULTI_TTC = {
             1,
         ),  # fmt: skip
         ("highway-v0", MULTI_TTC, 1),
+        # Road networks whose observers have no route: connected roads, lane counts.
+        ("merge-v0", TTC, 0),
+        ("merge-generic-v1", {**TTC, "lanes_count": 3, "vehicles_count": 8}, 2),
     ],
 )
 def test_lockstep_observation_is_highway_envs(x64, env_id, config, seed):
@@ -92,9 +95,32 @@ def test_bad_config_is_refused_before_tracing(config, error, match):
         jaxhighway.make("highway-v0", config)
 
 
-def test_not_yet_on_road_networks():
-    with pytest.raises(NotImplementedError, match="TimeToCollision"):
-        jaxhighway.make("merge-v0", TTC)
+def test_not_yet_where_observers_follow_routes():
+    for env_id in ("roundabout-v0", "exit-v0"):
+        with pytest.raises(NotImplementedError, match="TimeToCollision"):
+            jaxhighway.make(env_id, TTC)
+
+
+@pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0"])
+def test_connected_roads_are_highway_envs(env_id):
+    """Every (road, road) pair against `RoadNetwork.is_connected_road(..., depth=3)`."""
+    from jaxhighway.time_to_collision import connected_roads
+
+    network = _highway_env_of(env_id).unwrapped.road.network
+    spec = jaxhighway.make(env_id)[0].spec
+    ours = connected_roads(spec)
+    for i, a in enumerate(spec.roads):
+        for j, b in enumerate(spec.roads):
+            assert ours[i, j] == network.is_connected_road((*a, 0), (*b, 0), depth=3), (a, b)
+
+
+def _highway_env_of(env_id):
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    return env
 
 
 def test_spaces_and_learner_networks_take_the_grid():
