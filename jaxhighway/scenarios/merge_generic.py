@@ -37,7 +37,7 @@ from jaxhighway.network import (
     straight_road_network,
 )
 from jaxhighway.scenarios.merge import EGO_SPEED, MERGER_SPEED, MERGER_TARGET, MergeScenario
-from jaxhighway.scenarios.placement import place_in_turn, place_vehicles, present_first
+from jaxhighway.scenarios.placement import place_in_turn, place_vehicles
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -206,10 +206,6 @@ class MergeGenericScenario(MergeScenario):
                                  jnp.asarray([MERGER_SPEED], f)])  # fmt: skip
         target_speed = speed.at[-1].set(MERGER_TARGET)
         present = jnp.concatenate([jnp.ones(k, bool), placed, jnp.ones(1, bool)])
-        order = present_first(present)
-        spawn_lane, s, speed, target_speed, present = (
-            a[order] for a in (spawn_lane, s, speed, target_speed, present)
-        )
         heading = jnp.zeros_like(s)
         delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
         return place_vehicles(env, params, spawn_lane, s, speed, heading, target_speed, delta,

@@ -36,11 +36,18 @@ def place_vehicles(
         spawn_lane: (N,) int lane ids; s: (N,) [m]; speed: (N,) [m/s]; heading: (N,)
             [rad]; target_speed: (N,) [m/s] (IDM vehicles); delta: (N,) IDM exponents;
             destination: (N,) int indices into the route table's destinations;
-            present: (N,) bool, False for the absent slots (`Vehicles.present`, last),
-            or None where every slot is a vehicle.
+            present: (N,) bool, False for the vehicles a spawn left out, or None where
+            every slot is a vehicle. The present ones are moved first (in order) and the
+            absent ones last (`Vehicles.present`, `with_absent_slots`).
     """
     f = float_dtype()
     exact = env.bit_exact
+    if present is not None:
+        order = present_first(present)
+        spawn_lane, s, speed, heading, target_speed, delta, present = (
+            a[order] for a in (spawn_lane, s, speed, heading, target_speed, delta, present)
+        )
+        destination = None if destination is None else destination[order]
     s = s.astype(f)
     position = position_at(params.lanes.take(spawn_lane), s, jnp.zeros_like(s), exact)
     heading = heading.astype(f)

@@ -37,7 +37,7 @@ from jaxhighway.network import (
     SineLane,
     StraightLane,
 )
-from jaxhighway.scenarios.placement import place_in_turn, place_vehicles, present_first
+from jaxhighway.scenarios.placement import place_in_turn, place_vehicles
 from jaxhighway.scenarios.roundabout import AGENT_SPEED, AGENT_SPOTS, RoundaboutScenario
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
@@ -287,10 +287,6 @@ class RoundaboutGenericScenario(RoundaboutScenario):
         dest = jnp.concatenate([jnp.asarray(agent_dest, jnp.int32), destination.astype(jnp.int32)])
         delta = jnp.concatenate([jnp.zeros(k, f), delta.astype(f)])
         present = jnp.concatenate([jnp.ones(k, bool), placed])
-        order = present_first(present)
-        spawn_lane, s, speed, dest, delta, present = (
-            a[order] for a in (spawn_lane, s, speed, dest, delta, present)
-        )
         heading = heading_at(params.lanes.take(spawn_lane), s, env.bit_exact)
         return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta, dest,
                               present)  # fmt: skip
