@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from jaxhighway.behaviors import mixed_traffic, resolve_traffic
+
 IDM_VEHICLE = "highway_env.vehicle.behavior.IDMVehicle"
 
 KINEMATICS_FEATURES = (
@@ -49,6 +51,9 @@ EXTRA_DEFAULTS = {
     # When a multi-agent episode ends: "agent_0" (as highway-env: agent 0 crashed or
     # off-road-terminal), "any" or "all" controlled vehicles done.
     "multi_agent_termination": "agent_0",
+    # Traffic drawn from several of highway-env's behaviour classes: None (every vehicle
+    # is `other_vehicles_type`) or {class name: weight} (see `jaxhighway.behaviors`).
+    "other_vehicles_mixture": None,
 }
 TERMINATION_MODES = ("agent_0", "any", "all")
 
@@ -370,6 +375,12 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
         if time_bins(horizon, cfg["policy_frequency"]) < 1:
             _fail("observation", "horizon", horizon,
                   "it must hold at least one env step (1 / policy_frequency s)")  # fmt: skip
+    if mixed_traffic(cfg) and not getattr(scenario, "traffic_models", False):
+        raise NotImplementedError(
+            f"other_vehicles_type {cfg['other_vehicles_type']!r} / other_vehicles_mixture "
+            f"are available on highway-v0 and highway-fast-v0; {env_id} runs "
+            f"{IDM_VEHICLE!r} traffic only (not ported to this road yet)"
+        )
     scenario.validate(cfg)
     return cfg
 
@@ -410,18 +421,7 @@ def resolve_common(defaults: dict, config: dict | None) -> dict:
         _int(cfg, key, 1, 2**14)
     _real(cfg, "scaling", positive=True)
     cfg["centering_position"] = _pair(cfg, "centering_position", distinct=False)
-    vtype = cfg["other_vehicles_type"]
-    if not isinstance(vtype, str):
-        _fail(
-            "config",
-            "other_vehicles_type",
-            vtype,
-            f"it must be a class path such as {IDM_VEHICLE!r}",
-        )
-    if vtype != IDM_VEHICLE:
-        raise NotImplementedError(
-            f"other_vehicles_type {vtype!r} is not supported yet; supported: {IDM_VEHICLE!r}"
-        )
+    resolve_traffic(cfg, _fail)
     if cfg["offscreen_rendering"] is None:  # highway-env: render_mode != "human"
         cfg["offscreen_rendering"] = True
     if cfg["manual_control"]:

@@ -15,11 +15,13 @@ from jaxhighway.actions import action_ids, apply_meta_action, check_action
 from jaxhighway.collisions import handle_collisions, handle_listed_collisions, listed_pairs
 from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import heading_direction, step_kinematics
+from jaxhighway.linear_vehicle import linear_steering_tangent
 from jaxhighway.mobil import idm_act
 from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
+from jaxhighway.road import local_coordinates
 from jaxhighway.scenarios.highway import spawn_vehicles
 from jaxhighway.time_to_collision import observe_ttc
 from jaxhighway.types import EnvState, Vehicles
@@ -292,6 +294,8 @@ class HighwayEnv(Env):
             tan_steering = steering_tangent(
                 v.position, v.heading, v.speed, v.target_lane_index, exact
             )
+            if v.behavior is not None:
+                tan_steering = with_linear_steering(v, tan_steering, exact)
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
@@ -343,6 +347,14 @@ class HighwayEnv(Env):
             reward, terminated, truncated = reward[0], terminated[0], truncated[0]
             info = jax.tree.map(lambda x: x[0] if x.ndim else x, info)
         return obs, state, reward, terminated, truncated, info
+
+
+def with_linear_steering(v: Vehicles, tan_steering: Array, exact: bool) -> Array:
+    """`tan_steering` (num_vehicles,) with LinearVehicle's controller for the linear
+    traffic (on straight lanes the pursuit point's heading is 0)."""
+    _, lateral = local_coordinates(v.position, v.target_lane_index)
+    linear = linear_steering_tangent(v.behavior.steering, lateral, 0.0, v.heading, v.speed, exact)
+    return jnp.where(v.behavior.linear & ~v.is_controlled, linear, tan_steering)
 
 
 def episode_end(terminated: Array, time_up: Array, config: EnvConfig) -> tuple[Array, Array]:

@@ -17,6 +17,7 @@ def desired_gap(
     front_velocity: Array,
     idm: IDMParams,
     exact: bool = False,
+    time_wanted: Array | None = None,
 ) -> Array:
     """Desired gap d* = d0 + v T + v dv / (2 sqrt(ab)) [m], with no max(0, .) clamp.
 
@@ -25,21 +26,31 @@ def desired_gap(
             and unit heading; front_velocity: (..., 2) front vehicle velocity [m/s].
         idm: IDM constants.
         exact: NumPy's rounding of the `np.dot` (see `jaxhighway.numerics`).
+        time_wanted: the deciding vehicles' time gaps T [s] (broadcast), default
+            `idm.time_wanted`.
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.desired_gap
     """
     ab = -idm.comfort_acc_max * idm.comfort_acc_min
     rel = velocity - front_velocity
     dv = dot2(rel[..., 0], rel[..., 1], direction[..., 0], direction[..., 1], exact)
-    return idm.distance_wanted + speed * idm.time_wanted + divide(speed * dv, 2 * jnp.sqrt(ab))
+    tau = idm.time_wanted if time_wanted is None else time_wanted
+    return idm.distance_wanted + speed * tau + divide(speed * dv, 2 * jnp.sqrt(ab))
 
 
-# Columns of the per-vehicle table that IDM reads about egos and front vehicles.
-X, SPEED, RATIO, VX, VY, COS, SIN = range(7)
+# Columns of the per-vehicle table that IDM reads about egos and front vehicles (and,
+# where linear traffic models run, the raw target speed).
+X, SPEED, RATIO, VX, VY, COS, SIN, TARGET = range(8)
 
 
-def idm_table(vehicles: Vehicles, params: EnvParams, direction: Array | None = None) -> Array:
-    """(num_vehicles, 7) rows [x, speed, speed ratio, vx, vy, cos h, sin h] for IDM.
+def idm_table(
+    vehicles: Vehicles,
+    params: EnvParams,
+    direction: Array | None = None,
+    with_target: bool = False,
+) -> Array:
+    """(num_vehicles, 7) rows [x, speed, speed ratio, vx, vy, cos h, sin h] for IDM, and
+    an 8th column, the unclipped target speed, `with_target`.
 
     The speed ratio max(v, 0) / |not_zero(v0)| uses each vehicle's target speed clipped
     to the speed limit. Gathering whole rows once per neighbour set is much cheaper on
@@ -51,7 +62,8 @@ def idm_table(vehicles: Vehicles, params: EnvParams, direction: Array | None = N
     ratio = jnp.maximum(v.speed, 0) / jnp.abs(not_zero(target))
     direction = v.direction if direction is None else direction
     c, s = direction[:, 0], direction[:, 1]
-    return jnp.stack([v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s], -1)
+    columns = [v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s]
+    return jnp.stack(columns + ([v.target_speed] if with_target else []), -1)
 
 
 def free_road_term(ratio: Array, delta: Array, params: EnvParams, exact: bool = False) -> Array:
@@ -59,7 +71,13 @@ def free_road_term(ratio: Array, delta: Array, params: EnvParams, exact: bool = 
     return params.idm.comfort_acc_max * (1 - power(ratio, delta, exact))
 
 
-def interaction_term(ego: Array, front: Array, params: EnvParams, exact: bool = False) -> Array:
+def interaction_term(
+    ego: Array,
+    front: Array,
+    params: EnvParams,
+    exact: bool = False,
+    time_wanted: Array | None = None,
+) -> Array:
     """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows (..., 7)."""
     idm = params.idm
     gap = desired_gap(
@@ -69,6 +87,7 @@ def interaction_term(ego: Array, front: Array, params: EnvParams, exact: bool = 
         front[..., VX : VY + 1],
         idm,
         exact,
+        time_wanted,
     )
     d = front[..., X] - ego[..., X]
     return idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
@@ -87,10 +106,14 @@ def acceleration(
     has_front: Array,
     params: EnvParams,
     exact: bool = False,
+    time_wanted: Array | None = None,
 ) -> Array:
-    """IDM acceleration from a precomputed free-road term and ego/front rows (...,).
+    """IDM acceleration from a precomputed free-road term and ego/front rows (...,)
+    (`time_wanted`: the deciding vehicles' T, default `params.idm.time_wanted`).
 
     Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
     """
-    acc = jnp.where(has_front, free - interaction_term(ego, front, params, exact), free)
+    acc = jnp.where(
+        has_front, free - interaction_term(ego, front, params, exact, time_wanted), free
+    )
     return jnp.where(has_ego, acc, 0.0)

@@ -8,12 +8,12 @@ from jax import Array
 
 from jaxhighway.idm import (
     RATIO,
-    acceleration,
     desired_gap,
     free_road_term,
     idm_table,
     rows,
 )
+from jaxhighway.linear_vehicle import Decider, decider_acceleration, decider_of
 from jaxhighway.neighbours import NeighbourIndex, neighbour_positions
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_reachable_from, local_coordinates
@@ -27,6 +27,8 @@ def mobil(
     old: tuple[Array, Array],
     params: EnvParams,
     exact: bool = False,
+    decider: Decider | None = None,
+    min_acc_gain: Array | None = None,
 ) -> Array:
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
@@ -45,6 +47,10 @@ def mobil(
         old: the same on the current lane.
         params: env params.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
+        decider: the deciding vehicles' traffic models (`behaviors.Decider`), None if
+            every one is an IDM vehicle with `params.idm`'s time gap.
+        min_acc_gain: (num_vehicles,) the deciders' LANE_CHANGE_MIN_ACC_GAIN, default
+            `params.mobil`'s.
 
     Returns:
         (..., num_vehicles) bool.
@@ -55,24 +61,25 @@ def mobil(
     (new_pre, has_new_pre), (new_fol, has_new_fol) = candidate
     (old_pre, has_old_pre), (old_fol, has_old_fol) = old
     self_free, new_fol_free, old_fol_free = free
-    new_following_a = acceleration(
-        new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre, params, exact
-    )
-    new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True, params, exact)
+
+    def acceleration(free, ego, front, has_ego, has_front):
+        return decider_acceleration(decider, free, ego, front, has_ego, has_front, params, exact)
+
+    new_following_a = acceleration(new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre)
+    new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True)
     safe = ~(new_following_pred_a < -m.lane_change_max_braking_imposed)
-    self_pred_a = acceleration(self_free, me, new_pre, True, has_new_pre, params, exact)
-    self_a = acceleration(self_free, me, old_pre, True, has_old_pre, params, exact)
-    old_following_a = acceleration(old_fol_free, old_fol, me, has_old_fol, True, params, exact)
-    old_following_pred_a = acceleration(
-        old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre, params, exact
-    )
+    self_pred_a = acceleration(self_free, me, new_pre, True, has_new_pre)
+    self_a = acceleration(self_free, me, old_pre, True, has_old_pre)
+    old_following_a = acceleration(old_fol_free, old_fol, me, has_old_fol, True)
+    old_following_pred_a = acceleration(old_fol_free, old_fol, old_pre, has_old_fol, has_old_pre)
     jerk = (
         self_pred_a
         - self_a
         + m.politeness
         * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
-    return safe & ~(jerk < m.lane_change_min_acc_gain)
+    gain = m.lane_change_min_acc_gain if min_acc_gain is None else min_acc_gain
+    return safe & ~(jerk < gain)
 
 
 # The abort rule is evaluated for the mid-change vehicles only (a few per road), gathered
@@ -106,6 +113,7 @@ def abort_lane_changes(
     params: EnvParams,
     exact: bool = False,
     direction: Array | None = None,
+    time_wanted: Array | None = None,
 ) -> Array:
     """Which mid-change vehicles abort, resolving highway-env's sequential act loop.
 
@@ -125,6 +133,8 @@ def abort_lane_changes(
         params: env params.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
         direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
+        time_wanted: (num_vehicles,) each vehicle's desired time gap [s] (its traffic
+            model's), default `params.idm.time_wanted`.
 
     Returns:
         (num_vehicles,) bool abort flags.
@@ -150,6 +160,7 @@ def abort_lane_changes(
             velocity[None],
             params.idm,
             exact,
+            None if time_wanted is None else time_wanted[who][:, None],
         )
         target_i = target[who][:, None]
         pair = (slots[None, :] != who[:, None]) & (lane[None, :] != target_i) & (d > 0)
@@ -222,6 +233,9 @@ def idm_act(
     Source: highway_env/vehicle/behavior.py::IDMVehicle.act
     """
     v = vehicles
+    behavior = v.behavior
+    decider = None if behavior is None else decider_of(behavior)
+    time_wanted = None if behavior is None else behavior.time_wanted
     acting = ~v.is_controlled & ~v.crashed
     lane = v.lane_index
     mid_change = acting & (lane != v.target_lane_index)
@@ -235,7 +249,7 @@ def idm_act(
     front, rear = neighbour_positions(index, lanes)  # (4, num_vehicles)
     rear = rear[:3]  # followers on the target lane are never needed
     direction = v.direction if direction is None else direction
-    table = idm_table(v, params, direction)
+    table = idm_table(v, params, direction, with_target=behavior is not None)
     sorted_table = table[index.order]
     front_rows = sorted_table[jnp.minimum(front, n - 1)]  # (4, num_vehicles, 7)
     rear_rows = rows(sorted_table, rear)  # (3, num_vehicles, 7)
@@ -257,6 +271,8 @@ def idm_act(
         ((front_rows[2], has_front[2]), (rear_rows[2], has_rear[2])),
         params,
         exact,
+        decider,
+        None if behavior is None else behavior.lane_change_min_acc_gain,
     )
     change = (
         fire
@@ -272,7 +288,7 @@ def idm_act(
     timer = jnp.where(fire, 0.0, v.timer)
 
     # 3. Mid-change abort rule, resolved in list order.
-    abort = abort_lane_changes(v, mid_change, new_target, params, exact, direction)
+    abort = abort_lane_changes(v, mid_change, new_target, params, exact, direction, time_wanted)
     new_target = jnp.where(abort, lane, new_target)
 
     # 4. IDM on the current lane, and on the target lane while changing.
@@ -284,8 +300,12 @@ def idm_act(
     for k in (1, 2, 3):
         target_rows = jnp.where((which == k)[:, None], front_rows[k], target_rows)
         has_target_front = jnp.where(which == k, has_front[k], has_target_front)
-    acc = acceleration(self_free, table, front_rows[2], True, has_front[2], params, exact)
-    acc_target = acceleration(self_free, table, target_rows, True, has_target_front, params, exact)
+    acc = decider_acceleration(
+        decider, self_free, table, front_rows[2], True, has_front[2], params, exact
+    )
+    acc_target = decider_acceleration(
+        decider, self_free, table, target_rows, True, has_target_front, params, exact
+    )
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
     new_state = v.replace(target_lane_index=new_target.astype(jnp.int32), timer=timer)

@@ -19,6 +19,7 @@ own (fast) operation, True NumPy's result bit for bit:
 """
 
 import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -87,6 +88,15 @@ def power(x: Array, y: Array, exact: bool = False) -> Array:
     return jnp.exp(y * jnp.log(x))
 
 
+def scalar_square(x: Array, exact: bool = False) -> Array:
+    """x ** 2; with `exact`, as a NumPy float64 scalar's `x ** 2` rounds it: the C
+    library's pow, which is not correctly rounded (it differs from x * x in the last bit
+    for ~0.06% of speeds), where `np.power` on arrays computes x * x."""
+    if exact:
+        return _numpy_elementwise(np.frompyfunc(lambda a: math.pow(a, 2.0), 1, 1), x)
+    return x * x
+
+
 def _two_product(a: Array, b: Array) -> tuple[Array, Array]:
     """(p, e) with p = fl(a b) and p + e = a b exactly (Dekker; no FMA, no overflow)."""
     p = a * b
@@ -151,6 +161,35 @@ def dot2(x0: Array, x1: Array, y0: Array, y1: Array, exact: bool = False) -> Arr
         if mode == "fma01":
             return fma(x0, y0, x1 * y1)
     return x0 * y0 + x1 * y1
+
+
+@functools.cache
+def numpy_dot3_rounding() -> str:
+    """How this machine's NumPy rounds a 3-vector `np.dot`: "plain" = (x0 y0 + x1 y1) +
+    x2 y2, each operation rounded (seen on AVX2 EPYCs), or "fma" = fma(x2, y2, fma(x1, y1,
+    x0 y0)) (OpenBLAS's scalar tail loop compiled with FMA).
+
+    Probed on 256 seeded random 3-vectors against both formulas in NumPy; a machine that
+    matches neither cannot run bit-exact linear traffic models.
+    """
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(256, 3)) * 10, rng.normal(size=(256, 3))
+    dots = np.array([np.dot(a, b) for a, b in zip(x, y, strict=True)])
+    p = x * y
+    if np.array_equal(dots, (p[:, 0] + p[:, 1]) + p[:, 2]):
+        return "plain"
+    fused = np.asarray(fma(x[:, 2], y[:, 2], fma(x[:, 1], y[:, 1], p[:, 0])))
+    if np.array_equal(dots, fused):
+        return "fma"
+    raise RuntimeError("this machine's 3-vector np.dot rounds in an unknown way")
+
+
+def dot3(x0, x1, x2, y0, y1, y2, exact: bool = False) -> Array:
+    """x0 y0 + x1 y1 + x2 y2; with `exact`, rounded as this machine's NumPy rounds a
+    3-vector `np.dot` (`numpy_dot3_rounding`)."""
+    if exact and numpy_dot3_rounding() == "fma":
+        return fma(x2, y2, fma(x1, y1, x0 * y0))
+    return (x0 * y0 + x1 * y1) + x2 * y2
 
 
 @functools.cache

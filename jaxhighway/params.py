@@ -13,6 +13,7 @@ import numpy as np
 from flax import struct
 from jax import Array
 
+from jaxhighway.behaviors import BehaviorParams, behavior_params, mixed_traffic, mixture_of
 from jaxhighway.utils import float_dtype
 
 
@@ -42,6 +43,8 @@ class EnvConfig:
             lane (global lane id) instead of its x; -1 for Kinematics.
         obs_type: "Kinematics" (also ExitObservation) or "TimeToCollision" (whose grid
             has `ttc_bins` time bins; the Kinematics fields then hold their defaults).
+        mixed_traffic: traffic other than IDMVehicle (`jaxhighway.behaviors`): every
+            vehicle carries a behaviour row and its model is selected per row.
     """
 
     env_id: str
@@ -70,6 +73,7 @@ class EnvConfig:
     observer_x_lane: int = -1
     obs_type: str = "Kinematics"
     ttc_bins: int = 0
+    mixed_traffic: bool = False
 
     @property
     def single_observation_shape(self) -> tuple[int, ...]:
@@ -152,7 +156,9 @@ class EnvParams:
         offroad_terminal: terminate when the vehicle leaves the road.
         target_speeds: (num_target_speeds,) MDPVehicle speed grid [m/s].
         speed_limit: lane speed limit [m/s] (traffic spawn speeds, IDM target clip).
-        idm, mobil: traffic behaviour constants.
+        idm, mobil: traffic behaviour constants (IDMVehicle's).
+        behavior: the traffic models' class mixture and constants
+            (`behaviors.BehaviorParams`), None where all traffic is IDMVehicle.
         policy_frequency: [Hz], static (not a leaf): the env step period, for
             `max_steps_in_episode`.
 
@@ -178,6 +184,7 @@ class EnvParams:
     idm: IDMParams
     mobil: MOBILParams
     policy_frequency: float = struct.field(pytree_node=False, default=1)
+    behavior: BehaviorParams | None = None
 
     @property
     def max_steps_in_episode(self) -> Array:
@@ -225,7 +232,11 @@ def time_after(steps: Array, dtype, policy_frequency: float) -> Array:
 
 
 # Fields whose last axis is part of the value (its length is fixed by the config).
-VECTOR_FIELDS = ("reward_speed_range", "target_speeds", "delta_range")
+VECTOR_FIELDS = (
+    "reward_speed_range", "target_speeds", "delta_range", "mixture", "acceleration",
+    "steering", "acceleration_range", "steering_range", "linear_time_wanted",
+    "linear_min_acc_gain",
+)  # fmt: skip
 
 
 def _checked_replace(self, **updates):
@@ -260,11 +271,19 @@ def _checked_replace(self, **updates):
             raise ValueError(
                 f"params.delta_range must be [low, high] with low <= high; got {value!r}"
             )
+        if (
+            concrete_float
+            and name == "mixture"
+            and not (np.all(np.asarray(new) >= 0) and np.all(np.sum(np.asarray(new), -1) > 0))
+        ):
+            raise ValueError(
+                f"params.behavior.mixture must be weights >= 0 with a positive sum; got {value!r}"
+            )
         cast[name] = new
     return dataclasses.replace(self, **cast)
 
 
-for _cls in (IDMParams, MOBILParams, EnvParams):
+for _cls in (IDMParams, MOBILParams, EnvParams, BehaviorParams):
     _cls.replace = _checked_replace
 
 
@@ -335,6 +354,7 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         simulation_frequency=cfg["simulation_frequency"],
         policy_frequency=cfg["policy_frequency"],
         traffic_check_collisions=env_id != "highway-fast-v0",
+        mixed_traffic=mixed_traffic(cfg),
         **interface_fields(cfg),
     )
     f = float_dtype()
@@ -360,6 +380,7 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         idm=idm_defaults(),
         mobil=mobil_defaults(),
         policy_frequency=cfg["policy_frequency"],
+        behavior=behavior_params(mixture_of(cfg)) if env_config.mixed_traffic else None,
     )
     return env_config, params
 

@@ -12,7 +12,9 @@ draw sequence with NumPy's own generator and the same method calls, in the same 
   `initial_lane_id` is set); then the traffic speed `uniform(0.7, 0.8) * speed_limit`
   (none for controlled vehicles, speed 25.0); then the gap jitter `uniform(0.9, 1.1)`.
   `uniform` takes fresh 64-bit outputs and never touches the 32-bit buffer.
-* `IDMVehicle.randomize_behavior`: `DELTA = uniform(3.5, 4.5)` after each traffic spawn.
+* `IDMVehicle.randomize_behavior`: `DELTA = uniform(3.5, 4.5)` after each traffic spawn;
+  `LinearVehicle.randomize_behavior` (and its Aggressive/Defensive subclasses) first draws
+  `uniform(size=3)` and `uniform(size=2)` for its acceleration and steering parameters.
 * `HighwayEnv._create_vehicles`: controlled vehicle k, then its `near_split` bin of traffic
   (larger bins first), for k = 1..K.
 
@@ -35,7 +37,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxhighway.config import IDM_VEHICLE
+from jaxhighway.behaviors import IDM, class_id, host_behavior_row, stack_rows
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams, near_split
@@ -120,11 +122,17 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
         lanes.append(lane)
         speeds.append(np.float64(speed))
 
+    kind = class_id(cfg["other_vehicles_type"])
+    behaviors = []
     for others in near_split(c.vehicles_count, c.controlled_vehicles):
         create_random(EGO_SPEED, initial_lane_id, ego_spacing)
         deltas.append(0.0)
+        if c.mixed_traffic:
+            behaviors.append(host_behavior_row(IDM, None, params))
         for _ in range(others):
             create_random(None, None, 1 / density)
+            if c.mixed_traffic:
+                behaviors.append(host_behavior_row(kind, rng, params))
             deltas.append(rng.uniform(low=delta_lo, high=delta_hi))
 
     x = np.asarray(xs, np.float64)
@@ -154,6 +162,7 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
         "timer": timer,
         "delta": np.asarray(deltas, np.float64),
         "is_controlled": is_controlled,
+        "behavior": stack_rows(behaviors) if c.mixed_traffic else None,
     }
 
 
@@ -183,7 +192,7 @@ def reset_from_highway_seed(
 
     Raises:
         ValueError: `seed` is not an int >= 0, params are batched or out of range, or the
-            env's traffic is not `IDMVehicle` (the only type whose stream is replayed).
+            env mixes traffic classes (`other_vehicles_mixture`, which highway-env has not).
 
     Example:
         >>> env, params = jaxhighway.make("highway-v0")
@@ -197,11 +206,10 @@ def reset_from_highway_seed(
         f = float_dtype()
         state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
         return env.observe(state, params), state
-    other_type = env.config.get("other_vehicles_type")
-    if other_type != IDM_VEHICLE:
+    if env.config.get("other_vehicles_mixture") is not None:
         raise ValueError(
-            f"reset_from_highway_seed replays the draws of {IDM_VEHICLE!r} traffic only; "
-            f"the env has other_vehicles_type={other_type!r}"
+            "reset_from_highway_seed replays highway-env's draws, and highway-env has no "
+            "other_vehicles_mixture (one class per road): use env.reset(key, params)"
         )
     s = _spawn_arrays(env, params, int(seed))
     c = env.env_config
@@ -224,6 +232,7 @@ def reset_from_highway_seed(
         has_impact=jnp.zeros(n, bool),
         check_collisions=jnp.asarray(s["is_controlled"] | c.traffic_check_collisions),
         is_controlled=is_controlled,
+        behavior=s["behavior"],
     )
     state = EnvState(
         vehicles=vehicles,

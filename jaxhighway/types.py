@@ -39,6 +39,8 @@ class Vehicles:
             `road.vehicles` order and the absent slots last: an absent vehicle stands
             still and is no one's neighbour, collides with nothing, is neither observed
             nor drawn.
+        behavior: each vehicle's traffic model (`jaxhighway.behaviors.Behavior`), or
+            None where all traffic is IDMVehicle with the params' constants.
     """
 
     position: Array
@@ -57,6 +59,7 @@ class Vehicles:
     is_controlled: Array
     route: Any = None
     present: Array | None = None
+    behavior: Any = None
 
     @property
     def direction(self) -> Array:

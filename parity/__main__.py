@@ -9,6 +9,7 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --bit-exact --seeds 200
     python -m parity --suite merge-v0 merge-v1 --policy random lanes --seeds 200
     python -m parity --suite roundabout-v0 roundabout-v1 --bit-exact --seeds 200
+    python -m parity --suite highway-linear highway-mixture --bit-exact --seeds 200
 
 With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
 and the table's errors should all read 0.
@@ -67,6 +68,38 @@ SUITE = {
             "observation": {
                 "type": "MultiAgentObservation",
                 "observation_config": {"type": "TimeToCollision"},
+            },
+        },
+    ),  # fmt: skip
+    # Traffic behaviour models (jaxhighway.behaviors), each on highway-v0, and a mixture of
+    # the four (highway-env's traffic remixed after its reset, parity.mixed_traffic).
+    **{
+        f"highway-{name.removesuffix('Vehicle').lower()}": (
+            "highway-v0",
+            {"other_vehicles_type": f"highway_env.vehicle.behavior.{name}"},
+        )
+        for name in ("LinearVehicle", "AggressiveVehicle", "DefensiveVehicle")
+    },
+    "highway-mixture": (
+        "highway-v0",
+        {
+            "other_vehicles_mixture": {
+                "IDMVehicle": 1,
+                "LinearVehicle": 1,
+                "AggressiveVehicle": 1,
+                "DefensiveVehicle": 1,
+            }
+        },
+    ),  # fmt: skip
+    "multi-agent-mixture": (
+        "highway-v0",
+        {
+            **MULTI_AGENT,
+            "other_vehicles_mixture": {
+                "IDMVehicle": 1,
+                "LinearVehicle": 1,
+                "AggressiveVehicle": 1,
+                "DefensiveVehicle": 1,
             },
         },
     ),  # fmt: skip

@@ -10,6 +10,7 @@ import jax
 import numpy as np
 
 from parity.compare import compare_vehicles
+from parity.mixed_traffic import mix_traffic
 from parity.state_translate import from_highway_env, state_from_highway_env
 
 Policy = Callable[[int, np.random.Generator], Any]
@@ -89,13 +90,17 @@ def run_episode(
     the time limit, as highway-env allows). With `obs_reward_stop=False` (float32 runs),
     observation and reward errors above tolerance count as drift, like positions, and
     only discrete events stop the run. `bit_exact` builds the jaxhighway env with
-    `jaxhighway.make(..., bit_exact=True)` (the process needs its XLA flag).
+    `jaxhighway.make(..., bit_exact=True)` (the process needs its XLA flag). With
+    jaxhighway's `other_vehicles_mixture` in `config`, highway-env's traffic is remixed
+    after its reset (`parity.mixed_traffic`).
     """
     import gymnasium as gym
     import highway_env  # noqa: F401  (registers the envs)
 
     hw = gym.make(env_id, config=config or {})
     hw.reset(seed=seed)
+    if (config or {}).get("other_vehicles_mixture"):
+        mix_traffic(hw, config["other_vehicles_mixture"], seed)
     env, params, state = from_highway_env(hw, bit_exact=bit_exact)
     step_fn = _jitted_step(env)
     act = make_policy(policy, env.num_agents, env.env_config.multi_agent_action)

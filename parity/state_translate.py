@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import jaxhighway
+from jaxhighway.behaviors import IDM, Behavior, class_id, stack_rows
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams
 from jaxhighway.routes import Route, route_from_lists
@@ -54,12 +55,16 @@ def lane_ids(hw_env: Any) -> dict[tuple, int]:
 
 
 def vehicles_from_highway_env(
-    hw_env: Any, route_length: int | None = None, num_slots: int | None = None
+    hw_env: Any,
+    route_length: int | None = None,
+    num_slots: int | None = None,
+    mixed: bool = False,
 ) -> Vehicles:
     """Every vehicle of `road.vehicles`, in order, as a `Vehicles` pytree; with their
     routes (padded to `route_length` elements, default the longest) where some vehicle
     has one. With `num_slots`, absent slots (`Vehicles.present`, see
-    `with_absent_slots`) pad it to that many vehicles."""
+    `with_absent_slots`) pad it to that many vehicles. With `mixed`, each vehicle's
+    traffic model (`Vehicles.behavior`) is read from its class and class attributes."""
     from highway_env.vehicle.controller import MDPVehicle
 
     u = hw_env.unwrapped
@@ -94,6 +99,7 @@ def vehicles_from_highway_env(
         check_collisions=arr([v.check_collisions for v in rows], bool),
         is_controlled=arr([id(v) in controlled for v in rows], bool),
         route=_routes(hw_env, route_length),
+        behavior=behaviors_from_highway_env(hw_env) if mixed else None,
     )
     if num_slots is None:
         return vehicles
@@ -102,6 +108,29 @@ def vehicles_from_highway_env(
         raise ValueError(f"highway-env has {n} vehicles, more than the env's {num_slots} slots")
     vehicles = jax.tree.map(lambda a: a[np.minimum(np.arange(num_slots), n - 1)], vehicles)
     return with_absent_slots(vehicles, jnp.arange(num_slots) < n)
+
+
+def behaviors_from_highway_env(hw_env: Any) -> Behavior:
+    """Each vehicle's class id and model parameters, as its (possibly randomised)
+    attributes hold them; controlled vehicles get IDM rows."""
+    u = hw_env.unwrapped
+    controlled = {id(v) for v in u.controlled_vehicles}
+    rows = []
+    for v in u.road.vehicles:
+        name = type(v).__name__
+        kind = class_id(name) if id(v) not in controlled else IDM
+        if kind is None:
+            raise ValueError(f"vehicle class {name} has no jaxhighway traffic model")
+        linear = kind != IDM
+        rows.append(dict(
+            kind=kind,
+            acceleration=np.asarray(v.ACCELERATION_PARAMETERS, np.float64) if linear
+            else np.zeros(3),
+            steering=np.asarray(v.STEERING_PARAMETERS, np.float64) if linear else np.zeros(2),
+            time_wanted=float(getattr(v, "TIME_WANTED", 1.5)),
+            lane_change_min_acc_gain=float(getattr(v, "LANE_CHANGE_MIN_ACC_GAIN", 0.2)),
+        ))  # fmt: skip
+    return stack_rows(rows)
 
 
 def _routes(hw_env: Any, length: int | None) -> Route | None:
@@ -115,13 +144,17 @@ def _routes(hw_env: Any, length: int | None) -> Route | None:
 
 
 def state_from_highway_env(
-    hw_env: Any, route_length: int | None = None, num_slots: int | None = None
+    hw_env: Any,
+    route_length: int | None = None,
+    num_slots: int | None = None,
+    mixed: bool = False,
 ) -> EnvState:
     """The `EnvState` of a highway-env env (vehicles in `road.vehicles` order, padded
-    with absent slots to `num_slots` if given, time, steps)."""
+    with absent slots to `num_slots` if given, time, steps; behaviour rows with
+    `mixed`)."""
     u = hw_env.unwrapped
     return EnvState(
-        vehicles=vehicles_from_highway_env(hw_env, route_length, num_slots),
+        vehicles=vehicles_from_highway_env(hw_env, route_length, num_slots, mixed),
         time=jnp.asarray(u.time, float_dtype()),
         steps=jnp.asarray(u.steps, jnp.int32),
     )
@@ -131,9 +164,12 @@ def behaviour_params(hw_env: Any, params: EnvParams) -> EnvParams:
     """`params` with the traffic class's IDM/MOBIL constants and the lane speed limit that
     the highway-env env actually uses (class attributes a user may have changed)."""
     from highway_env import utils
+    from highway_env.vehicle.behavior import IDMVehicle, LinearVehicle
 
     u = hw_env.unwrapped
     traffic = utils.class_from_path(u.config["other_vehicles_type"])
+    if issubclass(traffic, LinearVehicle):  # its own constants are in the behaviour rows
+        traffic = IDMVehicle
     if isinstance(params, EnvParams):
         lane = u.road.network.get_lane(("0", "1", 0))  # the straight road's lanes share one
         params = params.replace(speed_limit=lane.speed_limit)
@@ -203,5 +239,5 @@ def from_highway_env(
     table = getattr(env, "route_table", None)
     length = None if table is None else table.roads.shape[-1]
     slots = env.env_config.num_vehicles if getattr(env, "partial_spawn", False) else None
-    state = state_from_highway_env(hw_env, length, slots)
+    state = state_from_highway_env(hw_env, length, slots, env.env_config.mixed_traffic)
     return env, behaviour_params(hw_env, params), state

@@ -217,7 +217,6 @@ NON_DEFAULT = {
 REFUSED = {
     "observation": "OccupancyGrid",
     "action": "ContinuousAction",
-    "other_vehicles_type": "other_vehicles_type",
     "manual_control": "manual_control",
 }
 
@@ -250,6 +249,8 @@ def test_every_highway_env_key_is_honoured_or_refused(key):
         return
     env, params = jaxhighway.make("highway-v0", {key: value})
     assert env.config[key] == value
+    if key == "other_vehicles_type":  # a traffic model (jaxhighway.behaviors)
+        assert env.env_config.mixed_traffic
     if hasattr(params, key):  # dynamic parameter
         np.testing.assert_allclose(np.asarray(getattr(params, key), float), value)
     elif hasattr(env.env_config, key):  # static shape/control-flow setting

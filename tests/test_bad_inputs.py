@@ -125,7 +125,8 @@ BAD_CONFIGS = [
     (act(target_speeds=[20.0, NAN, 30.0]), "target_speeds", "finite speeds"),
     (act(target_speeds=[25.0, 20.0, 25.0]), "target_speeds", "first and last differ"),
     (act(target_speeds="20,30"), "target_speeds", "finite speeds"),
-    ({"other_vehicles_type": None}, "other_vehicles_type", "class path"),
+    ({"other_vehicles_type": None}, "other_vehicles_type", "LinearVehicle"),
+    ({"other_vehicles_mixture": {"IDMVehicle": float("nan")}}, "IDMVehicle", "weight"),
     ({"multi_agent_termination": "first"}, "multi_agent_termination", "agent_0"),
 ]
 

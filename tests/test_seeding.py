@@ -18,7 +18,6 @@ import numpy as np
 import pytest
 
 import jaxhighway
-from jaxhighway.env import HighwayEnv
 from parity import from_highway_env
 
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
@@ -178,17 +177,16 @@ def test_seed_validation():
     np.testing.assert_array_equal(a.vehicles.position, b.vehicles.position)
 
 
-def test_rejects_batched_params_and_other_traffic():
+def test_rejects_batched_params_and_mixed_traffic():
     env, params = jaxhighway.make("highway-fast-v0")
     batched = params.replace(ego_spacing=jnp.full((2,), 1.5))
     with pytest.raises(ValueError, match="ego_spacing"):
         jaxhighway.reset_from_highway_seed(env, batched, 0)
-    other = HighwayEnv(
-        env.env_config,
-        {**env.config, "other_vehicles_type": "highway_env.vehicle.behavior.LinearVehicle"},
+    mixed, params = jaxhighway.make(
+        "highway-fast-v0", {"other_vehicles_mixture": {"IDMVehicle": 1, "LinearVehicle": 1}}
     )
-    with pytest.raises(ValueError, match="other_vehicles_type"):
-        jaxhighway.reset_from_highway_seed(other, params, 0)
+    with pytest.raises(ValueError, match="other_vehicles_mixture"):
+        jaxhighway.reset_from_highway_seed(mixed, params, 0)
 
 
 def test_does_not_import_highway_env(monkeypatch):

@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from jaxhighway.behaviors import draw_behaviors
 from jaxhighway.config import highway_defaults, validate_highway
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.controller import speed_to_index
@@ -107,11 +108,17 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
     x = 3 * offset[0] + jnp.cumsum(gaps)
     lo, hi = params.idm.delta_range[0], params.idm.delta_range[1]
     delta = jax.random.uniform(key_delta, (n,), f, lo, hi)
-    return build_vehicles(lane, x, speed, delta, params, config)
+    vehicles = build_vehicles(lane, x, speed, delta, params, config)
+    if config.mixed_traffic:  # HighwayEnv._create_vehicles calls randomize_behavior
+        key_behavior = jax.random.fold_in(key, 1)
+        behavior = draw_behaviors(key_behavior, ~is_controlled, params, randomize=True)
+        vehicles = vehicles.replace(behavior=behavior)
+    return vehicles
 
 
 class HighwayScenario:
     observation_types = ("Kinematics", "TimeToCollision")
+    traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"
     ids = ("highway-v0", "highway-fast-v0")
 

@@ -1,0 +1,186 @@
+"""Traffic behaviour models (`jaxhighway.behaviors`, `jaxhighway.linear_vehicle`):
+highway-env's class constants, the linear controllers against its own methods, one frame
+of mixed traffic from random states, seeded resets with randomised behaviours, lock-step
+episodes, mixtures in params, and bad input."""
+
+import helpers as H
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxhighway
+from jaxhighway import behaviors as B
+from parity import from_highway_env
+from parity.lockstep import run_episode
+from parity.mixed_traffic import mix_traffic
+from parity.state_translate import state_from_highway_env
+
+FOUR = {"IDMVehicle": 1, "LinearVehicle": 1, "AggressiveVehicle": 1, "DefensiveVehicle": 1}
+
+
+def _classes():
+    from highway_env import utils
+
+    return [utils.class_from_path(p) for p in B.CLASS_PATHS]
+
+
+def test_class_constants_are_highway_envs():
+    idm, linear, aggressive, defensive = _classes()
+    np.testing.assert_array_equal(B.ACCELERATION_RANGE, linear.ACCELERATION_RANGE)
+    np.testing.assert_array_equal(B.STEERING_RANGE, linear.STEERING_RANGE)
+    assert tuple(linear.STEERING_PARAMETERS) == B.LINEAR_STEERING
+    for row, cls in enumerate((linear, aggressive, defensive)):
+        assert B.CLASS_ACCELERATION[row] == tuple(cls.ACCELERATION_PARAMETERS), cls
+        assert B.CLASS_MIN_ACC_GAIN[row] == cls.LANE_CHANGE_MIN_ACC_GAIN, cls
+        assert B.LINEAR_TIME_WANTED == cls.TIME_WANTED, cls
+    assert (idm.TIME_WANTED, idm.LANE_CHANGE_MIN_ACC_GAIN) == (1.5, 0.2)
+
+
+def _random_mixed_state(hw, rng, x_span):
+    """Random positions, speeds, targets and classes (random parameters) on the road."""
+    u = hw.unwrapped
+    road = u.road
+    lanes = u.config["lanes_count"]
+    mix_traffic(hw, FOUR, int(rng.integers(2**31)))
+    for i, v in enumerate(road.vehicles):
+        lane = int(rng.integers(lanes))
+        y = 4.0 * lane + rng.uniform(-1.5, 1.5)
+        H.set_vehicle(road, v, (rng.uniform(*x_span), y), rng.uniform(-0.3, 0.3),
+                      rng.uniform(-3, 35))  # fmt: skip
+        target = int(np.clip(v.lane_index[2] + rng.choice([-1, 0, 0, 1]), 0, lanes - 1))
+        v.target_lane_index = H.lane_id(target)
+        if i > 0:
+            v.target_speed = rng.uniform(18, 30)
+            v.timer = rng.uniform(0, 2)
+        v.crashed = rng.random() < 0.05
+        v.impact = None
+
+
+def test_one_frame_of_mixed_traffic_from_random_states():
+    """One integration frame of all four classes together (linear acceleration and
+    steering, MOBIL predicting with each decider's model and gain, the abort rule with
+    each vehicle's time gap), through `env.step_env`, against highway-env's step."""
+    cfg = {"policy_frequency": 15, "vehicles_count": 7, "lanes_count": 3,
+           "other_vehicles_mixture": FOUR}  # fmt: skip
+    with H.x64():
+        hw = H.make_hw("highway-v0", cfg)
+        env, params, _ = from_highway_env(hw)
+        assert env.env_config.n_frames == 1 and env.env_config.mixed_traffic
+        rng = np.random.default_rng(3)
+        before, after, actions, kinds = [], [], [], []
+        for _ in range(150):
+            _random_mixed_state(hw, rng, (100.0, 190.0))
+            hw.unwrapped.time, hw.unwrapped.steps = 0.0, 0
+            a = int(rng.integers(5))
+            before.append(state_from_highway_env(hw, mixed=True))
+            hw.step(a)
+            after.append(H.hw_state(hw))
+            actions.append(a)
+        step = jax.jit(jax.vmap(env.step_env, in_axes=(None, 0, 0, None)))
+        start = H.stack_trees(before)
+        _, got, _, _, _, _ = step(jax.random.key(0), start, np.array(actions), params)
+        want = H.stack_trees(after).vehicles
+        got = got.vehicles
+        for field in ("position", "heading", "speed", "timer"):
+            H.assert_close(f"mixed frame {field}", getattr(got, field), getattr(want, field),
+                           atol=1e-9, rtol=0)  # fmt: skip
+        for field in ("lane_index", "target_lane_index", "crashed"):
+            H.assert_equal(f"mixed frame {field}", getattr(got, field), getattr(want, field))
+        kinds = np.asarray(start.vehicles.behavior.kind)
+        changed = np.asarray(want.target_lane_index) != np.asarray(start.vehicles.target_lane_index)
+        for k in (B.IDM, B.LINEAR, B.AGGRESSIVE, B.DEFENSIVE):
+            assert (changed & (kinds == k)).sum() >= 5, f"too few lane decisions of class {k}"
+
+
+@pytest.mark.parametrize("vtype", B.CLASS_NAMES[1:])
+def test_seeded_reset_replays_randomize_behavior(vtype):
+    """`reset_from_highway_seed` draws each vehicle's parameters as highway-env's
+    `randomize_behavior` does (3 + 2 uniforms, then DELTA)."""
+    with H.x64():
+        hw = H.make_hw("highway-v0", {"other_vehicles_type": B.CLASS_PATHS[B.class_id(vtype)]})
+        for seed in (0, 7):
+            state = H.seeded_reset_against_highway_env(hw, seed, atol=0.0)
+            b = state.vehicles.behavior
+            traffic = ~np.asarray(state.vehicles.is_controlled)
+            assert np.all(np.asarray(b.kind)[traffic] == B.class_id(vtype))
+            # Randomised: no two vehicles share their parameters.
+            theta = np.asarray(b.acceleration)[traffic]
+            assert len({tuple(t) for t in theta}) == traffic.sum()
+
+
+@pytest.mark.parametrize(
+    "env_id, config, seed",
+    [
+        ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
+        ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 1),
+        ("highway-v0", {"other_vehicles_mixture": FOUR, "duration": 15}, 2),
+    ],
+)
+def test_lockstep_episodes(env_id, config, seed):
+    """Whole episodes with traffic against highway-env, float64 default mode: within
+    1e-6 m with the same discrete events (bit-exact mode: `python -m parity`)."""
+    with H.x64():
+        r = run_episode(env_id, config, seed, "random")
+    assert r.first_divergence is None, r.mismatches
+    assert r.first_over_tolerance is None, r.mismatches
+    assert r.max_errors["position"] < 1e-6
+
+
+def test_mixture_is_a_param():
+    """The class fractions are params: changing them does not retrace, and each class
+    comes out at its fraction."""
+    env, params = jaxhighway.make("highway-fast-v0", {"other_vehicles_mixture": {"IDMVehicle": 1}})
+    traces = []
+
+    def kinds(key, mixture):
+        traces.append(None)
+        p = params.replace(behavior=params.behavior.replace(mixture=mixture))
+        _, state = env.reset_env(key, p)
+        return state.vehicles.behavior.kind
+
+    batched = jax.jit(jax.vmap(kinds, in_axes=(0, None)))
+    keys = jax.random.split(jax.random.key(0), 400)
+    all_idm = np.asarray(batched(keys, jnp.array([1.0, 0, 0, 0])))
+    mixed = np.asarray(batched(keys, jnp.array([0.1, 0.2, 0.3, 0.4])))
+    assert len(traces) == 1
+    assert np.all(all_idm == B.IDM)
+    traffic = mixed[:, 1:].ravel()  # slot 0 is the controlled vehicle
+    fractions = np.bincount(traffic, minlength=4) / traffic.size
+    np.testing.assert_allclose(fractions, [0.1, 0.2, 0.3, 0.4], atol=0.02)
+    assert np.all(mixed[:, 0] == B.IDM)
+
+
+def test_linear_traffic_float32_rollout_is_finite():
+    env, params = jaxhighway.make("highway-fast-v0", {"other_vehicles_type": "DefensiveVehicle"})
+    obs, state = env.reset(jax.random.key(1), params)
+    for t in range(10):
+        obs, state, reward, *_ = env.step(jax.random.key(t), state, 3, params)
+    assert np.isfinite(np.asarray(state.vehicles.position)).all()
+    assert np.isfinite(np.asarray(obs)).all()
+
+
+@pytest.mark.parametrize(
+    "config, match",
+    [
+        ({"other_vehicles_type": "highway_env.vehicle.behavior.FooVehicle"}, "other_vehicles_type"),
+        ({"other_vehicles_type": 3}, "other_vehicles_type"),
+        ({"other_vehicles_mixture": {"Linear": 1}}, "unknown class"),
+        ({"other_vehicles_mixture": {"LinearVehicle": -1}}, "weight"),
+        ({"other_vehicles_mixture": {"LinearVehicle": 0}}, "positive sum"),
+        ({"other_vehicles_mixture": [0.5, 0.5]}, "other_vehicles_mixture"),
+    ],
+)
+def test_bad_traffic_config(config, match):
+    with pytest.raises(ValueError, match=match):
+        jaxhighway.make("highway-v0", config)
+
+
+def test_traffic_models_elsewhere_and_bad_params():
+    with pytest.raises(NotImplementedError, match="merge-v0"):
+        jaxhighway.make("merge-v0", {"other_vehicles_type": "LinearVehicle"})
+    env, params = jaxhighway.make("highway-v0", {"other_vehicles_mixture": FOUR})
+    with pytest.raises(ValueError, match="mixture"):
+        params.behavior.replace(mixture=[1.0, -1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="other_vehicles_mixture"):
+        jaxhighway.reset_from_highway_seed(env, params, 0)
