@@ -4,6 +4,7 @@ import dataclasses
 from typing import Any, Literal
 
 import jaxhighway
+from jaxhighway.behaviors import CLASS_NAMES, CLASS_PATHS, class_id
 
 # jaxhighway's env ids (`jaxhighway.ENV_IDS`), spelt out for the command-line parser;
 # tests/test_ippo.py checks that they stay equal.
@@ -11,6 +12,12 @@ EnvId = Literal[
     "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "merge-generic-v0",
     "merge-generic-v1", "roundabout-v0", "roundabout-v1", "roundabout-generic-v0",
     "roundabout-generic-v1", "exit-v0", "exit-v1",
+]  # fmt: skip
+
+
+# Traffic models of `RunConfig.traffic`: highway-env's behaviour classes and their mixture.
+TRAFFIC_MODELS = Literal[
+    "IDMVehicle", "LinearVehicle", "AggressiveVehicle", "DefensiveVehicle", "mixture"
 ]  # fmt: skip
 
 
@@ -29,6 +36,10 @@ class RunConfig:
     observation: Literal["default", "TimeToCollision"] = "default"
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
     TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway ids only)."""
+    traffic: TRAFFIC_MODELS = "IDMVehicle"
+    """The traffic's behaviour model (`jaxhighway.behaviors`; highway ids only for all
+    but IDMVehicle): one of highway-env's classes, or "mixture" (the four in equal
+    fractions, as params: `other_vehicles_mixture`)."""
 
     # RUN
     seed: int = 0
@@ -49,6 +60,10 @@ def env_config(config: Any) -> dict[str, Any]:
     if config.observation != "default":
         cfg["observation"] = {"type": "MultiAgentObservation",
                               "observation_config": {"type": config.observation}}  # fmt: skip
+    if config.traffic == "mixture":
+        cfg["other_vehicles_mixture"] = {name: 1.0 for name in CLASS_NAMES}
+    elif config.traffic != "IDMVehicle":
+        cfg["other_vehicles_type"] = CLASS_PATHS[class_id(config.traffic)]
     if config.lanes_count is not None:
         cfg["lanes_count"] = config.lanes_count
     if config.duration is not None:

@@ -23,6 +23,7 @@ from flax import serialization
 
 import jaxhighway
 from algos import dqn, ippo
+from jaxhighway import metrics
 
 ALGOS = {ippo.NAME: ippo, dqn.NAME: dqn}
 
@@ -70,48 +71,31 @@ def make_evaluate(
 
     Metrics: "return" (mean per-agent return), "crash_rate" (fraction of agent-episodes
     with a crash), "speed" (mean over the steps agents were alive) [m/s],
-    "episode_length" [steps], and "return_per_agent", "crash_rate_per_agent"
-    (num_agents,).
+    "episode_length" [steps], "return_per_agent", "crash_rate_per_agent"
+    (num_agents,), and "driving": every `jaxhighway.metrics.summarize` metric (completion,
+    collision types, acceleration and headway distributions, ...).
     """
     env, env_params = algo_of(config).make_env(config)
     act = make_policy(config)
-    num_agents = env.num_agents
-    max_steps = env.episode_step_bound(env_params)
+    period = 1 / env.env_config.policy_frequency
 
     def evaluate(network_params, key, policy_id):
-        key_reset, key_act = jax.random.split(key)
-        obs, state = jax.vmap(env.reset_env, in_axes=(0, None))(
-            jax.random.split(key_reset, num_episodes), env_params
-        )
-        alive = jnp.ones((num_episodes, num_agents), bool)
-        running = jnp.ones((num_episodes,), bool)
-        zeros = jnp.zeros((num_episodes, num_agents), jnp.float32)
+        def policy(key, obs):
+            return act(network_params, obs, key, policy_id)
 
-        def _step(carry, key):
-            obs, state, alive, running, ret, crashed, speed_sum, length = carry
-            action = act(network_params, obs, key, policy_id)
-            obs, state, reward, terminated, _, info = jax.vmap(
-                env.step_env, in_axes=(0, 0, 0, None)
-            )(jax.random.split(key, num_episodes), state, action, env_params)
-            valid = alive & running[:, None]
-            ret = ret + reward * valid
-            crashed = crashed | (info["crashed"] & valid)
-            speed_sum = speed_sum + jnp.where(valid, info["speed"], 0.0)
-            length = length + running
-            alive = alive & ~terminated
-            running = running & ~info["done"]
-            return (obs, state, alive, running, ret, crashed, speed_sum, length), valid
-
-        carry = (obs, state, alive, running, zeros, zeros > 0, zeros, jnp.zeros(num_episodes))
-        carry, valid = jax.lax.scan(_step, carry, jax.random.split(key_act, max_steps))
-        _, _, _, _, ret, crashed, speed_sum, length = carry
+        record, ret = metrics.rollout(env, env_params, policy, key, num_episodes)
+        ended = jnp.any(record.ended, axis=-1)  # (steps, episodes)
+        first_end = jnp.where(jnp.any(ended, axis=0), jnp.argmax(ended, axis=0), len(ended) - 1)
+        crashed = jnp.any(record.crashed & record.valid, axis=0)  # (episodes, agents)
         return {
             "return": jnp.mean(ret),
             "crash_rate": jnp.mean(crashed),
-            "speed": jnp.sum(speed_sum) / jnp.maximum(jnp.sum(valid), 1),
-            "episode_length": jnp.mean(length),
+            "speed": jnp.sum(jnp.where(record.valid, record.speed, 0.0))
+            / jnp.maximum(jnp.sum(record.valid), 1),
+            "episode_length": jnp.mean(first_end + 1.0),
             "return_per_agent": jnp.mean(ret, axis=0),
             "crash_rate_per_agent": jnp.mean(crashed, axis=0),
+            "driving": metrics.summarize(record, period),
         }
 
     return evaluate
@@ -142,6 +126,9 @@ def evaluate_policies(
         summary = {k: float(np.mean([r[k] for r in runs])) for k in EVAL_METRICS}
         for k in ("return_per_agent", "crash_rate_per_agent"):
             summary[k] = np.mean([r[k] for r in runs], axis=0).round(4).tolist()
+        summary["driving"] = jax.tree.map(
+            lambda *xs: np.mean(xs, axis=0).round(4).tolist(), *[r["driving"] for r in runs]
+        )
         if policy == "greedy":
             summary["per_seed"] = {k: [float(r[k]) for r in runs] for k in EVAL_METRICS}
         summary["episodes"] = num_episodes
@@ -151,11 +138,19 @@ def evaluate_policies(
 
 def format_table(results: dict[str, dict[str, Any]]) -> str:
     """Plain-text comparison table of `evaluate_policies` results."""
-    lines = [f"{'policy':<8} {'return':>8} {'crash rate':>11} {'speed [m/s]':>12} {'length':>7}"]
+    lines = [f"{'policy':<8} {'return':>8} {'crash rate':>11} {'speed [m/s]':>12} {'length':>7}"
+             f" {'completed':>10} {'|a| > 1.23':>11} {'headway [s]':>12}"]  # fmt: skip
     for policy, r in results.items():
+        d = r.get("driving")
+        extra = (
+            f" {d['completion_rate']:>10.1%} {sum(d['acceleration_histogram'][2:]):>11.1%}"
+            f" {d['time_headway']['mean']:>12.2f}"
+            if d
+            else ""
+        )
         lines.append(
             f"{policy:<8} {r['return']:>8.2f} {r['crash_rate']:>11.1%} "
-            f"{r['speed']:>12.2f} {r['episode_length']:>7.1f}"
+            f"{r['speed']:>12.2f} {r['episode_length']:>7.1f}" + extra
         )
     return "\n".join(lines)
 

@@ -173,6 +173,7 @@ class RunnerState(NamedTuple):
     ep_length: jax.Array  # (num_envs,)
     env_steps: jax.Array  # () int32, env steps done so far
     rng: jax.Array
+    env_params: Any  # jaxhighway.EnvParams the envs run with (vmappable: e.g. traffic)
 
 
 def compute_gae(
@@ -257,7 +258,10 @@ def make_train_fns(config: Config) -> TrainFns:
         frac = 1.0 - (count // (config.num_minibatches * config.update_epochs)) / num_updates
         return config.lr * frac
 
-    def init(rng) -> RunnerState:
+    def init(rng, params=None) -> RunnerState:
+        """The first runner state; `params`: env params to train with instead of the
+        config's (same config, e.g. another traffic mixture; vmap over them freely)."""
+        params = env_params if params is None else params
         # INIT NETWORK
         rng, _rng = jax.random.split(rng)
         network_params = network.init(_rng, jnp.zeros((1, *obs_shape)))
@@ -270,7 +274,7 @@ def make_train_fns(config: Config) -> TrainFns:
         # INIT ENV
         rng, _rng = jax.random.split(rng)
         reset_rng = jax.random.split(_rng, num_envs)
-        obsv, env_state = jax.vmap(env.reset_env, in_axes=(0, None))(reset_rng, env_params)
+        obsv, env_state = jax.vmap(env.reset_env, in_axes=(0, None))(reset_rng, params)
         return RunnerState(
             train_state=train_state,
             env_state=env_state,
@@ -281,6 +285,7 @@ def make_train_fns(config: Config) -> TrainFns:
             ep_length=jnp.zeros((num_envs,), jnp.int32),
             env_steps=jnp.zeros((), jnp.int32),
             rng=rng,
+            env_params=params,
         )
 
     # COLLECT TRAJECTORIES
@@ -300,7 +305,7 @@ def make_train_fns(config: Config) -> TrainFns:
         rng_step = jax.random.split(_rng, num_envs)
         obsv, env_state, reward, terminated, truncated, info = jax.vmap(
             env.step_auto_reset, in_axes=(0, 0, 0, None)
-        )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), env_params)
+        )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), rs.env_params)
         done = info["done"]  # (num_envs,) episode over, env auto-reset
         next_value = network.apply(
             params,
@@ -344,6 +349,7 @@ def make_train_fns(config: Config) -> TrainFns:
             ep_length=jnp.where(done, 0, ep_length),
             env_steps=rs.env_steps + num_envs,
             rng=rng,
+            env_params=rs.env_params,
         )
         return runner_state, (transition, stats)
 

@@ -74,6 +74,10 @@ class BehaviorParams:
             LinearVehicle's ranges, as in highway-env).
         linear_time_wanted: (3,) [s] the linear classes' TIME_WANTED.
         linear_min_acc_gain: (3,) [m/s2] the linear classes' LANE_CHANGE_MIN_ACC_GAIN.
+        randomize: () bool, whether the linear classes draw their parameters at reset
+            (highway-env's `randomize_behavior`, which highway-v0 calls) or keep their
+            class rows (`acceleration`, `steering`), which tells Aggressive from
+            Defensive drivers.
 
     IDM vehicles take `EnvParams.idm` and `EnvParams.mobil`, as on roads without mixed
     traffic.
@@ -86,11 +90,12 @@ class BehaviorParams:
     steering_range: Array
     linear_time_wanted: Array
     linear_min_acc_gain: Array
+    randomize: Array
 
 
-def behavior_params(mixture: tuple[float, ...]) -> BehaviorParams:
-    """highway-env's class constants and a class mixture (4 fractions summing to 1), in
-    the simulator's dtype."""
+def behavior_params(mixture: tuple[float, ...], randomize: bool = True) -> BehaviorParams:
+    """highway-env's class constants, a class mixture (4 fractions summing to 1) and
+    whether linear parameters are drawn at reset, in the simulator's dtype."""
     f = float_dtype()
     return BehaviorParams(
         mixture=jnp.asarray(mixture, f),
@@ -100,6 +105,7 @@ def behavior_params(mixture: tuple[float, ...]) -> BehaviorParams:
         steering_range=jnp.asarray(STEERING_RANGE, f),
         linear_time_wanted=jnp.full(3, LINEAR_TIME_WANTED, f),
         linear_min_acc_gain=jnp.asarray(CLASS_MIN_ACC_GAIN, f),
+        randomize=jnp.asarray(bool(randomize)),
     )
 
 
@@ -131,16 +137,15 @@ class Behavior:
         return self.kind != IDM
 
 
-def draw_behaviors(key: Array, is_traffic: Array, params, randomize: bool) -> Behavior:
+def draw_behaviors(key: Array, is_traffic: Array, params) -> Behavior:
     """Sample every vehicle's class from `params.behavior.mixture` and its parameters:
-    uniform in the class ranges with `randomize` (`randomize_behavior`), the class rows
-    otherwise. In distribution; `jaxhighway.seeding` replays highway-env's own draws.
+    uniform in the class ranges with `params.behavior.randomize` (`randomize_behavior`),
+    the class rows otherwise. In distribution; `jaxhighway.seeding` replays highway-env's own draws.
 
     Args:
         key: PRNG key.
         is_traffic: (num_vehicles,) bool, the slots that get a traffic model.
         params: env params (`behavior`, `idm.time_wanted`, `mobil`).
-        randomize: whether the scenario calls `randomize_behavior` (static).
 
     Source: highway_env/vehicle/behavior.py::LinearVehicle.randomize_behavior
     """
@@ -151,12 +156,11 @@ def draw_behaviors(key: Array, is_traffic: Array, params, randomize: bool) -> Be
     logits = jnp.where(b.mixture > 0, jnp.log(jnp.maximum(b.mixture, 1e-30)), -jnp.inf)
     kind = jnp.where(is_traffic, jax.random.categorical(key_kind, logits, shape=(n,)), IDM)
     row = jnp.maximum(kind - 1, 0)
-    if randomize:
-        (a_lo, a_hi), (s_lo, s_hi) = b.acceleration_range, b.steering_range
-        theta_a = a_lo + jax.random.uniform(key_a, (n, 3), f) * (a_hi - a_lo)
-        theta_s = s_lo + jax.random.uniform(key_s, (n, 2), f) * (s_hi - s_lo)
-    else:
-        theta_a, theta_s = b.acceleration[row], b.steering[row]
+    (a_lo, a_hi), (s_lo, s_hi) = b.acceleration_range, b.steering_range
+    drawn_a = a_lo + jax.random.uniform(key_a, (n, 3), f) * (a_hi - a_lo)
+    drawn_s = s_lo + jax.random.uniform(key_s, (n, 2), f) * (s_hi - s_lo)
+    theta_a = jnp.where(b.randomize, drawn_a, b.acceleration[row])
+    theta_s = jnp.where(b.randomize, drawn_s, b.steering[row])
     linear = kind != IDM
     return Behavior(
         kind=kind.astype(jnp.int32),
@@ -231,6 +235,9 @@ def resolve_traffic(cfg: dict, fail) -> None:
     if not isinstance(vtype, str) or class_id(vtype) is None:
         fail("config", "other_vehicles_type", vtype,
              f"allowed: {list(CLASS_PATHS)} (or their class names)")  # fmt: skip
+    randomize = cfg.get("randomize_behavior")
+    if randomize is not None and not isinstance(randomize, bool):
+        fail("config", "randomize_behavior", randomize, "it must be None, True or False")
     mixture = cfg.get("other_vehicles_mixture")
     if mixture is None:
         return
@@ -277,4 +284,8 @@ def mixture_of(cfg: dict) -> tuple[float, ...]:
 def mixed_traffic(cfg: dict) -> bool:
     """Whether a resolved config's traffic is anything but IDMVehicle (static: the
     behaviour rows exist and every vehicle's model is selected per row)."""
-    return mixture_of(cfg) != (1.0, 0.0, 0.0, 0.0) or cfg.get("other_vehicles_mixture") is not None
+    return (
+        mixture_of(cfg) != (1.0, 0.0, 0.0, 0.0)
+        or cfg.get("other_vehicles_mixture") is not None
+        or cfg.get("randomize_behavior") is not None
+    )

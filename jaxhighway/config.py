@@ -54,6 +54,10 @@ EXTRA_DEFAULTS = {
     # Traffic drawn from several of highway-env's behaviour classes: None (every vehicle
     # is `other_vehicles_type`) or {class name: weight} (see `jaxhighway.behaviors`).
     "other_vehicles_mixture": None,
+    # Whether the linear traffic classes draw their parameters at reset (highway-env's
+    # randomize_behavior): None for the scenario's own choice (highway-v0: True), False
+    # to keep each class's parameters (so Aggressive and Defensive drivers differ).
+    "randomize_behavior": None,
 }
 TERMINATION_MODES = ("agent_0", "any", "all")
 

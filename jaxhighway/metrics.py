@@ -142,8 +142,9 @@ def rollout(env, params, policy, key: Array, num_episodes: int, num_steps: int |
         policy: `policy(key, obs) -> action` for one env (vmapped here).
         key: PRNG key (episode i resets from split(key_reset, num_episodes)[i]).
         num_episodes: parallel episodes.
-        num_steps: env steps (static), default `env.episode_step_bound(params)`; an
-            agent counts until it terminates, an episode until it ends.
+        num_steps: env steps (static), default `env.episode_step_bound(params)` (give it
+            where `params` are traced); an agent counts until it terminates, an episode
+            until it ends.
 
     Returns:
         (DrivingRecord (num_steps, num_episodes, num_agents), per-agent returns
@@ -256,28 +257,27 @@ def jerk_histogram(
     return histogram(jerk, record.valid[1:] & record.valid[:-1], bins)
 
 
+def _gap_ratio(record: DrivingRecord, rate: Array, bins: tuple[float, ...]) -> dict:
+    """front_gap / rate [s] over the valid steps with a vehicle ahead and rate > 0."""
+    mask = record.valid & jnp.isfinite(record.front_gap) & (rate > 0)
+    ratio = jnp.where(mask, record.front_gap / jnp.where(mask, rate, 1.0), 0.0)
+    return {
+        "mean": _masked_mean(ratio, mask),
+        "histogram": histogram(ratio, mask, bins),
+        "fraction_of_steps": jnp.sum(mask) / jnp.maximum(jnp.sum(record.valid), 1),
+    }
+
+
 def time_headway(record: DrivingRecord, bins: tuple[float, ...] = HEADWAY_BINS) -> dict:
     """Time headway gap / speed [s] over the valid steps with a vehicle ahead and a
     positive speed: {"mean", "histogram" (len(bins) + 1,), "fraction_of_steps"}."""
-    mask = record.valid & jnp.isfinite(record.front_gap) & (record.speed > 0)
-    headway = jnp.where(mask, record.front_gap / jnp.where(mask, record.speed, 1.0), 0.0)
-    return {
-        "mean": _masked_mean(headway, mask),
-        "histogram": histogram(headway, mask, bins),
-        "fraction_of_steps": jnp.sum(mask) / jnp.maximum(jnp.sum(record.valid), 1),
-    }
+    return _gap_ratio(record, record.speed, bins)
 
 
 def time_to_collision(record: DrivingRecord, bins: tuple[float, ...] = TTC_BINS) -> dict:
     """Time to collision gap / closing speed [s] over the valid steps closing in on a
     vehicle ahead: {"mean", "histogram" (len(bins) + 1,), "fraction_of_steps"}."""
-    mask = record.valid & jnp.isfinite(record.front_gap) & (record.closing_speed > 0)
-    ttc = jnp.where(mask, record.front_gap / jnp.where(mask, record.closing_speed, 1.0), 0.0)
-    return {
-        "mean": _masked_mean(ttc, mask),
-        "histogram": histogram(ttc, mask, bins),
-        "fraction_of_steps": jnp.sum(mask) / jnp.maximum(jnp.sum(record.valid), 1),
-    }
+    return _gap_ratio(record, record.closing_speed, bins)
 
 
 def neighbour_distance(record: DrivingRecord) -> Array:

@@ -380,7 +380,9 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         idm=idm_defaults(),
         mobil=mobil_defaults(),
         policy_frequency=cfg["policy_frequency"],
-        behavior=behavior_params(mixture_of(cfg)) if env_config.mixed_traffic else None,
+        behavior=behavior_params(mixture_of(cfg), cfg["randomize_behavior"] is not False)
+        if env_config.mixed_traffic
+        else None,
     )
     return env_config, params
 

@@ -206,6 +206,11 @@ def reset_from_highway_seed(
         f = float_dtype()
         state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
         return env.observe(state, params), state
+    if env.config.get("randomize_behavior") is False:
+        raise ValueError(
+            "reset_from_highway_seed replays highway-env's draws, and highway-env's "
+            "highway always randomises its traffic (randomize_behavior=False is jaxhighway's)"
+        )
     if env.config.get("other_vehicles_mixture") is not None:
         raise ValueError(
             "reset_from_highway_seed replays highway-env's draws, and highway-env has no "

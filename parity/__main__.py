@@ -44,6 +44,8 @@ TOLERANCES = (
     if FLOAT32
     else {"atol_position": 1e-6, "atol_obs": 1e-6, "atol_reward": 1e-9}
 )
+# The four traffic classes of jaxhighway.behaviors in equal fractions.
+EQUAL_MIXTURE = {"IDMVehicle": 1, "LinearVehicle": 1, "AggressiveVehicle": 1, "DefensiveVehicle": 1}
 SUITE = {
     "highway-v0": ("highway-v0", {}),
     "highway-fast-v0": ("highway-fast-v0", {}),
@@ -80,29 +82,8 @@ SUITE = {
         )
         for name in ("LinearVehicle", "AggressiveVehicle", "DefensiveVehicle")
     },
-    "highway-mixture": (
-        "highway-v0",
-        {
-            "other_vehicles_mixture": {
-                "IDMVehicle": 1,
-                "LinearVehicle": 1,
-                "AggressiveVehicle": 1,
-                "DefensiveVehicle": 1,
-            }
-        },
-    ),  # fmt: skip
-    "multi-agent-mixture": (
-        "highway-v0",
-        {
-            **MULTI_AGENT,
-            "other_vehicles_mixture": {
-                "IDMVehicle": 1,
-                "LinearVehicle": 1,
-                "AggressiveVehicle": 1,
-                "DefensiveVehicle": 1,
-            },
-        },
-    ),  # fmt: skip
+    "highway-mixture": ("highway-v0", {"other_vehicles_mixture": EQUAL_MIXTURE}),
+    "multi-agent-mixture": ("highway-v0", {**MULTI_AGENT, "other_vehicles_mixture": EQUAL_MIXTURE}),
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),

@@ -40,3 +40,15 @@ def mix_traffic(hw_env: Any, mixture: dict, seed: int) -> list[str]:
         u.road.vehicles[i] = new
         names.append(cls.__name__)
     return names
+
+
+def use_class_parameters(hw_env: Any) -> None:
+    """Undo `randomize_behavior` on the linear traffic of a reset highway-env env: each
+    LinearVehicle (and subclass) gets its class's parameter vectors back, as
+    jaxhighway's `randomize_behavior=False` keeps them. The IDM exponents stay drawn."""
+    from highway_env.vehicle.behavior import LinearVehicle
+
+    for v in hw_env.unwrapped.road.vehicles:
+        if isinstance(v, LinearVehicle):
+            v.ACCELERATION_PARAMETERS = type(v).ACCELERATION_PARAMETERS
+            v.STEERING_PARAMETERS = type(v).STEERING_PARAMETERS

@@ -151,6 +151,27 @@ def test_mixture_is_a_param():
     assert np.all(mixed[:, 0] == B.IDM)
 
 
+def test_class_parameters_without_randomization():
+    """randomize_behavior=False keeps each class's own vectors: Aggressive and Defensive
+    drivers then differ (with highway-env's randomisation they share one range)."""
+    env, params = jaxhighway.make("highway-v0", {"other_vehicles_mixture": FOUR,
+                                                 "randomize_behavior": False})  # fmt: skip
+    assert not bool(params.behavior.randomize)
+    _, state = env.reset(jax.random.key(0), params)
+    b = state.vehicles.behavior
+    kind, theta = np.asarray(b.kind), np.asarray(b.acceleration)
+    for k in (B.LINEAR, B.AGGRESSIVE, B.DEFENSIVE):
+        rows = theta[kind == k]
+        assert len(rows) > 0
+        np.testing.assert_allclose(rows, np.broadcast_to(B.CLASS_ACCELERATION[k - 1], rows.shape),
+                                   rtol=1e-6)  # fmt: skip
+    np.testing.assert_array_equal(np.asarray(b.time_wanted)[kind == B.IDM], 1.5)
+    with pytest.raises(ValueError, match="randomize_behavior"):
+        jaxhighway.reset_from_highway_seed(env, params, 0)
+    with pytest.raises(ValueError, match="randomize_behavior"):
+        jaxhighway.make("highway-v0", {"randomize_behavior": "yes"})
+
+
 def test_linear_traffic_float32_rollout_is_finite():
     env, params = jaxhighway.make("highway-fast-v0", {"other_vehicles_type": "DefensiveVehicle"})
     obs, state = env.reset(jax.random.key(1), params)

@@ -111,7 +111,7 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
     vehicles = build_vehicles(lane, x, speed, delta, params, config)
     if config.mixed_traffic:  # HighwayEnv._create_vehicles calls randomize_behavior
         key_behavior = jax.random.fold_in(key, 1)
-        behavior = draw_behaviors(key_behavior, ~is_controlled, params, randomize=True)
+        behavior = draw_behaviors(key_behavior, ~is_controlled, params)
         vehicles = vehicles.replace(behavior=behavior)
     return vehicles
 
