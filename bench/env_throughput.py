@@ -157,6 +157,14 @@ ENV_CASES: dict[str, dict[str, Any]] = {
         highway_env_steps=100,
         steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
     ),
+    # The behaviour-row path (jaxhighway.behaviors) that any class but IDMVehicle takes.
+    "highway-fast-v0-linear": _case(
+        "highway-fast-v0",
+        label="highway-fast-v0, LinearVehicle traffic",
+        config={"other_vehicles_type": "highway_env.vehicle.behavior.LinearVehicle"},
+        highway_env_steps=150,
+        steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
+    ),
 }
 CASE_LABELS = {name: spec["label"] for name, spec in ENV_CASES.items()}
 DEFAULT_CASES = [name for name, spec in ENV_CASES.items() if spec["default"]]

@@ -88,6 +88,12 @@ class Vehicles:
         if self.present is not None:
             chex.assert_equal_shape([self.speed, self.present])
             chex.assert_type(self.present, bool)
+        if self.behavior is not None:
+            b = self.behavior
+            chex.assert_equal_shape([self.speed, b.kind, b.time_wanted, b.lane_change_min_acc_gain])
+            chex.assert_shape(b.acceleration, (*self.speed.shape, 3))
+            chex.assert_shape(b.steering, (*self.speed.shape, 2))
+            chex.assert_type(b.kind, jnp.int32)
         assert n >= 1
 
 

@@ -158,6 +158,7 @@ def test_class_parameters_without_randomization():
                                                  "randomize_behavior": False})  # fmt: skip
     assert not bool(params.behavior.randomize)
     _, state = env.reset(jax.random.key(0), params)
+    state.vehicles.validate()
     b = state.vehicles.behavior
     kind, theta = np.asarray(b.kind), np.asarray(b.acceleration)
     for k in (B.LINEAR, B.AGGRESSIVE, B.DEFENSIVE):
