@@ -153,7 +153,7 @@ def draw_behaviors(key: Array, is_traffic: Array, params) -> Behavior:
     n = is_traffic.shape[0]
     f = b.mixture.dtype
     key_kind, key_a, key_s = jax.random.split(key, 3)
-    logits = jnp.where(b.mixture > 0, jnp.log(jnp.maximum(b.mixture, 1e-30)), -jnp.inf)
+    logits = jnp.log(b.mixture)  # -inf for a class with weight 0: never drawn
     kind = jnp.where(is_traffic, jax.random.categorical(key_kind, logits, shape=(n,)), IDM)
     row = jnp.maximum(kind - 1, 0)
     (a_lo, a_hi), (s_lo, s_hi) = b.acceleration_range, b.steering_range

@@ -4,7 +4,6 @@ steering_control (highway-env 1.12.1); the models' parameters are in
 `jaxhighway.behaviors`."""
 
 import jax.numpy as jnp
-from flax import struct
 from jax import Array
 
 from jaxhighway import idm
@@ -12,21 +11,6 @@ from jaxhighway.behaviors import Behavior
 from jaxhighway.constants import LENGTH, MAX_STEERING_ANGLE
 from jaxhighway.numerics import dot2, dot3, elementwise, scalar_square
 from jaxhighway.utils import not_zero, wrap_to_pi
-
-
-@struct.dataclass
-class Decider:
-    """The deciding vehicles' models, broadcast over leading (candidate lane) axes:
-    `linear` (num_vehicles,) bool, `theta` (num_vehicles, 3), `time_wanted`
-    (num_vehicles,) [s]."""
-
-    linear: Array
-    theta: Array
-    time_wanted: Array
-
-
-def decider_of(behavior: Behavior) -> Decider:
-    return Decider(behavior.linear, behavior.acceleration, behavior.time_wanted)
 
 
 def linear_acceleration(
@@ -64,7 +48,7 @@ def linear_acceleration(
 
 
 def decider_acceleration(
-    decider: Decider | None,
+    deciders: Behavior | None,
     free: Array,
     ego: Array,
     front: Array,
@@ -75,18 +59,18 @@ def decider_acceleration(
 ) -> Array:
     """The acceleration the deciding vehicles' own models predict for ego rows behind
     front rows: the IDM (`idm.acceleration`, free-road term `free`) or, for linear
-    deciders, `linear_acceleration`. `decider` None: every decider is an IDM vehicle
-    with `params.idm`'s time gap."""
-    if decider is None:
+    deciders, `linear_acceleration`. `deciders`: the deciding vehicles' behaviour rows
+    (num_vehicles, ...), broadcast over the leading (candidate lane) axes of the rows;
+    None: every decider is an IDM vehicle with `params.idm`'s time gap."""
+    if deciders is None:
         return idm.acceleration(free, ego, front, has_ego, has_front, params, exact)
-    by_idm = idm.acceleration(
-        free, ego, front, has_ego, has_front, params, exact, decider.time_wanted
-    )
+    tau = deciders.time_wanted
+    by_idm = idm.acceleration(free, ego, front, has_ego, has_front, params, exact, tau)
     by_linear = linear_acceleration(
-        decider.theta, ego, front, has_ego, has_front, decider.time_wanted,
+        deciders.acceleration, ego, front, has_ego, has_front, tau,
         params.idm.distance_wanted, exact,
     )  # fmt: skip
-    return jnp.where(decider.linear, by_linear, by_idm)
+    return jnp.where(deciders.linear, by_linear, by_idm)
 
 
 def linear_steering_tangent(

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 from jax import Array
 
+from jaxhighway.behaviors import Behavior
 from jaxhighway.idm import (
     RATIO,
     desired_gap,
@@ -13,7 +14,7 @@ from jaxhighway.idm import (
     idm_table,
     rows,
 )
-from jaxhighway.linear_vehicle import Decider, decider_acceleration, decider_of
+from jaxhighway.linear_vehicle import decider_acceleration
 from jaxhighway.neighbours import NeighbourIndex, neighbour_positions
 from jaxhighway.params import EnvParams
 from jaxhighway.road import is_reachable_from, local_coordinates
@@ -27,8 +28,7 @@ def mobil(
     old: tuple[Array, Array],
     params: EnvParams,
     exact: bool = False,
-    decider: Decider | None = None,
-    min_acc_gain: Array | None = None,
+    deciders: Behavior | None = None,
 ) -> Array:
     """Whether MOBIL recommends that each vehicle moves to its candidate lane.
 
@@ -47,10 +47,9 @@ def mobil(
         old: the same on the current lane.
         params: env params.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
-        decider: the deciding vehicles' traffic models (`behaviors.Decider`), None if
-            every one is an IDM vehicle with `params.idm`'s time gap.
-        min_acc_gain: (num_vehicles,) the deciders' LANE_CHANGE_MIN_ACC_GAIN, default
-            `params.mobil`'s.
+        deciders: the deciding vehicles' behaviour rows (their models, time gaps and
+            LANE_CHANGE_MIN_ACC_GAIN), None if every one is an IDM vehicle with
+            `params.idm` and `params.mobil`'s constants.
 
     Returns:
         (..., num_vehicles) bool.
@@ -63,7 +62,7 @@ def mobil(
     self_free, new_fol_free, old_fol_free = free
 
     def acceleration(free, ego, front, has_ego, has_front):
-        return decider_acceleration(decider, free, ego, front, has_ego, has_front, params, exact)
+        return decider_acceleration(deciders, free, ego, front, has_ego, has_front, params, exact)
 
     new_following_a = acceleration(new_fol_free, new_fol, new_pre, has_new_fol, has_new_pre)
     new_following_pred_a = acceleration(new_fol_free, new_fol, me, has_new_fol, True)
@@ -78,7 +77,7 @@ def mobil(
         + m.politeness
         * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
-    gain = m.lane_change_min_acc_gain if min_acc_gain is None else min_acc_gain
+    gain = m.lane_change_min_acc_gain if deciders is None else deciders.lane_change_min_acc_gain
     return safe & ~(jerk < gain)
 
 
@@ -113,7 +112,6 @@ def abort_lane_changes(
     params: EnvParams,
     exact: bool = False,
     direction: Array | None = None,
-    time_wanted: Array | None = None,
 ) -> Array:
     """Which mid-change vehicles abort, resolving highway-env's sequential act loop.
 
@@ -133,8 +131,6 @@ def abort_lane_changes(
         params: env params.
         exact: NumPy's rounding (see `jaxhighway.numerics`).
         direction: (num_vehicles, 2) (cos, sin) of the headings, if already computed.
-        time_wanted: (num_vehicles,) each vehicle's desired time gap [s] (its traffic
-            model's), default `params.idm.time_wanted`.
 
     Returns:
         (num_vehicles,) bool abort flags.
@@ -146,6 +142,8 @@ def abort_lane_changes(
     lane, target = vehicles.lane_index, vehicles.target_lane_index
     direction = vehicles.direction if direction is None else direction
     velocity = vehicles.speed[:, None] * direction
+    # Each vehicle's own time gap (its traffic model's), or params.idm's for all.
+    time_wanted = None if vehicles.behavior is None else vehicles.behavior.time_wanted
     x = vehicles.position[:, 0]
     mid_rank = jnp.cumsum(mid_change.astype(jnp.int32)) - 1
     num_mid = mid_rank[-1] + 1
@@ -234,8 +232,6 @@ def idm_act(
     """
     v = vehicles
     behavior = v.behavior
-    decider = None if behavior is None else decider_of(behavior)
-    time_wanted = None if behavior is None else behavior.time_wanted
     acting = ~v.is_controlled & ~v.crashed
     lane = v.lane_index
     mid_change = acting & (lane != v.target_lane_index)
@@ -271,8 +267,7 @@ def idm_act(
         ((front_rows[2], has_front[2]), (rear_rows[2], has_rear[2])),
         params,
         exact,
-        decider,
-        None if behavior is None else behavior.lane_change_min_acc_gain,
+        behavior,
     )
     change = (
         fire
@@ -288,7 +283,7 @@ def idm_act(
     timer = jnp.where(fire, 0.0, v.timer)
 
     # 3. Mid-change abort rule, resolved in list order.
-    abort = abort_lane_changes(v, mid_change, new_target, params, exact, direction, time_wanted)
+    abort = abort_lane_changes(v, mid_change, new_target, params, exact, direction)
     new_target = jnp.where(abort, lane, new_target)
 
     # 4. IDM on the current lane, and on the target lane while changing.
@@ -301,10 +296,10 @@ def idm_act(
         target_rows = jnp.where((which == k)[:, None], front_rows[k], target_rows)
         has_target_front = jnp.where(which == k, has_front[k], has_target_front)
     acc = decider_acceleration(
-        decider, self_free, table, front_rows[2], True, has_front[2], params, exact
+        behavior, self_free, table, front_rows[2], True, has_front[2], params, exact
     )
     acc_target = decider_acceleration(
-        decider, self_free, table, target_rows, True, has_target_front, params, exact
+        behavior, self_free, table, target_rows, True, has_target_front, params, exact
     )
     acc = jnp.where(lane != new_target, jnp.minimum(acc, acc_target), acc)
     acc = jnp.clip(acc, -params.idm.acc_max, params.idm.acc_max)
