@@ -50,6 +50,12 @@ _BENCH_DIR = Path(__file__).resolve().parent
 sys.path.insert(0, str(_BENCH_DIR.parent))  # jaxhighway from the repo checkout
 sys.path.insert(0, str(_BENCH_DIR))  # bench/peers.py
 
+from accelerator import (  # noqa: E402
+    ACCELERATOR_NUM_ENVS,
+    accelerator_steps,
+    memory_report,
+    tree_mib,
+)
 from peers import (  # noqa: E402
     MULTI_AGENT_CONFIG,
     envpool_available,
@@ -57,8 +63,6 @@ from peers import (  # noqa: E402
     highway_env_steps_per_sec,
 )
 from throughput_report import hardware_info, hardware_line, load_avg, tables  # noqa: E402
-
-import jaxhighway  # noqa: E402
 
 # Default scan length T per num_envs when a case gives none (highway-v0's, the slowest
 # case so far, so that a new case's runs are short rather than long).
@@ -305,10 +309,11 @@ def bench_jaxhighway(
     rollout = build_rollout(env, num_envs // devices, num_steps, args.chunk_envs)
     carry = shard_carry(carry, devices)
     rollout = shard_rollout(rollout, devices)
+    state_mib = tree_mib(carry)  # before the first call donates it
 
     t0 = time.perf_counter()
     compiled = (
-        jax.jit(rollout, donate_argnums=0, compiler_options=jaxhighway.compiler_options())
+        jax.jit(rollout, donate_argnums=0, compiler_options=args.compiler_options)
         .lower(carry, params)
         .compile()
     )
@@ -332,6 +337,7 @@ def bench_jaxhighway(
             f"({env_steps / walls[-1]:,.0f} env-steps/s)"
         )
     episodes = total_stats(carry)["episodes"] - episodes_before
+    memory = memory_report(compiled, state_mib)
     rates = [env_steps / w for w in walls]
     return {
         "env": case,
@@ -349,6 +355,7 @@ def bench_jaxhighway(
         "env_steps_per_s_max": max(rates),
         "episodes_finished_in_timed_runs": episodes,
         "repeats": args.repeats,
+        "memory": memory,
     }
 
 
@@ -559,15 +566,24 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--num-envs",
         type=int,
         nargs="+",
-        default=list(DEFAULT_NUM_ENVS),
-        help="numbers of parallel envs",
+        default=None,
+        help=f"numbers of parallel envs (default: {' '.join(map(str, DEFAULT_NUM_ENVS))} on "
+        f"the CPU, {' '.join(map(str, ACCELERATOR_NUM_ENVS))} on the accelerator path)",
     )
     parser.add_argument(
         "--steps",
         type=int,
         default=None,
         help="scan length T for every run (default: per env and num_envs, "
-        "aiming at a few seconds a run; see DEFAULT_STEPS)",
+        "aiming at a few seconds a run; see DEFAULT_STEPS, and "
+        "accelerator.ACCELERATOR_STEPS on the accelerator path)",
+    )
+    parser.add_argument(
+        "--accelerator-path",
+        action="store_true",
+        help="measure as on a GPU (the default off the CPU backend): one device, envs not "
+        "chunked, no CPU compiler options, memory reported (bench/accelerator.py); on "
+        "the CPU it checks that path, with small --num-envs and --steps",
     )
     parser.add_argument(
         "--repeats",
@@ -634,7 +650,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.repeats < 1 or args.warmup < 0 or (args.steps is not None and args.steps < 1):
         parser.error("--repeats and --steps must be >= 1, --warmup >= 0")
-    if any(n < 1 for n in args.num_envs):
+    if args.num_envs is not None and any(n < 1 for n in args.num_envs):
         parser.error("--num-envs must be >= 1")
     if args.chunk_envs < 0 or (args.cpu_devices is not None and args.cpu_devices < 1):
         parser.error("--chunk-envs must be >= 0 and --cpu-devices >= 1")
@@ -645,9 +661,17 @@ def main(argv=None) -> dict[str, Any]:
     args = parse_args(argv)
     import jaxhighway.cpu
 
-    if args.cpu_devices is None:
-        args.cpu_devices = jaxhighway.cpu.usable_cores() if _cpu_only() else 1
-    jaxhighway.cpu.use_cpu_cores(args.cpu_devices)
+    args.path = "accelerator" if args.accelerator_path or not _cpu_only() else "cpu"
+    if args.path == "accelerator":
+        # The whole batch on one device in one piece, compiled with XLA's defaults.
+        args.cpu_devices, args.chunk_envs, args.compiler_options = 1, 0, None
+        args.num_envs = args.num_envs or list(ACCELERATOR_NUM_ENVS)
+    else:
+        if args.cpu_devices is None:
+            args.cpu_devices = jaxhighway.cpu.usable_cores()
+        jaxhighway.cpu.use_cpu_cores(args.cpu_devices)
+        args.compiler_options = jaxhighway.compiler_options()
+        args.num_envs = args.num_envs or list(DEFAULT_NUM_ENVS)
     if args.cpu_devices > len(jax.devices()):
         raise SystemExit(f"--cpu-devices {args.cpu_devices}: only {len(jax.devices())} devices")
     t_start = time.perf_counter()
@@ -680,7 +704,11 @@ def main(argv=None) -> dict[str, Any]:
         )
         for num_envs in args.num_envs:
             i += 1
-            steps = args.steps or default_steps(case, num_envs)
+            steps = args.steps or (
+                accelerator_steps(num_envs)
+                if args.path == "accelerator"
+                else default_steps(case, num_envs)
+            )
             log(
                 f"[{i}/{len(combos)}] {CASE_LABELS[case]}, num_envs={num_envs}, T={steps} "
                 f"({num_envs * steps:,} env-steps/run)"
@@ -693,6 +721,8 @@ def main(argv=None) -> dict[str, Any]:
                 f"({r['episodes_finished_in_timed_runs']} episodes finished)"
             )
             results.append(r)
+            if args.out:  # so far, in case the run is cut short (a device's time limit)
+                _write(_report(hw, args, results, reset_s, [], None, [], t_start), args.out)
         del batch
 
     peers = []
@@ -704,8 +734,19 @@ def main(argv=None) -> dict[str, Any]:
         peers = bench_peers(args.envs, args, log, side["envpool_version"])
     ratios = compute_ratios(results, peers)
 
+    report = _report(hw, args, results, reset_s, peers, side, ratios, t_start)
+    md = tables(report, CASE_LABELS, RATIO_NUM_ENVS)
+    print()
+    print(md, end="", flush=True)
+    if args.out:
+        json_path, md_path = _write(report, args.out)
+        log(f"wrote {json_path} and {md_path}")
+    return report
+
+
+def _report(hw, args, results, reset_s, peers, side, ratios, t_start) -> dict[str, Any]:
     hw["load_avg_end"] = load_avg()
-    report = {
+    return {
         "hardware": hw,
         "args": vars(args),
         "jaxhighway": results,
@@ -715,17 +756,14 @@ def main(argv=None) -> dict[str, Any]:
         "ratios": ratios,
         "total_wall_s": time.perf_counter() - t_start,
     }
-    md = tables(report, CASE_LABELS, RATIO_NUM_ENVS)
-    print()
-    print(md, end="", flush=True)
-    if args.out:
-        json_path, md_path = _out_paths(args.out)
-        json_path.parent.mkdir(parents=True, exist_ok=True)
-        json_path.write_text(json.dumps(report, indent=2) + "\n")
-        md_path.write_text(md)
-        log(f"wrote {json_path} and {md_path}")
-    return report
 
+
+def _write(report: dict[str, Any], out: str) -> tuple[Path, Path]:
+    json_path, md_path = _out_paths(out)
+    json_path.parent.mkdir(parents=True, exist_ok=True)
+    json_path.write_text(json.dumps(report, indent=2) + "\n")
+    md_path.write_text(tables(report, CASE_LABELS, RATIO_NUM_ENVS))
+    return json_path, md_path
 
 if __name__ == "__main__":
     main()

@@ -8,6 +8,7 @@ from typing import Any
 
 import jax
 import numpy as np
+from accelerator import memory_cell
 
 import jaxhighway
 
@@ -40,6 +41,7 @@ def hardware_info() -> dict[str, Any]:
         "jax_version": jax.__version__,
         "jax_backend": jax.default_backend(),
         "jax_devices": [str(d) for d in jax.devices()],
+        "device_kind": jax.devices()[0].device_kind,
         "jaxhighway_version": jaxhighway.__version__,
         "versions": versions,
         "platform": platform.platform(),
@@ -82,6 +84,22 @@ def _side_line(side: dict[str, Any] | None) -> str:
     return f"; envpool {side['envpool_version']} in the side venv `{side['python']}`"
 
 
+def _layout(report: dict[str, Any]) -> str:
+    """How the batch was laid out on the devices (one phrase)."""
+    args, hw = report["args"], report["hardware"]
+    if args.get("path") == "accelerator":
+        return (
+            f"the whole batch on one `{hw['jax_backend']}` device in one piece (accelerator "
+            f"path, `bench/accelerator.py`); XLA's default compiler options"
+        )
+    return (
+        f"split across {args['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
+        f"where num_envs divides, each in sequential chunks of {args['chunk_envs']} envs "
+        f"(`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`); jit compiler options "
+        f"`{hw.get('compiler_options')}` (`jaxhighway.compiler_options()`)"
+    )
+
+
 def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: int) -> str:
     """The results as Markdown tables (also readable as plain text)."""
     hw = report["hardware"]
@@ -91,31 +109,35 @@ def tables(report: dict[str, Any], case_labels: dict[str, str], ratio_num_envs: 
         f"- CPU: {hw['cpu_model']}, {hw['usable_cores']} usable cores "
         f"(os.cpu_count = {hw['cpu_count']})",
         f"- jax {hw['jax_version']} (jaxlib {hw['versions'].get('jaxlib')}), backend "
-        f"`{hw['jax_backend']}`, devices {', '.join(hw['jax_devices'])}",
+        f"`{hw['jax_backend']}`, devices {', '.join(hw['jax_devices'])} "
+        f"({hw.get('device_kind')})",
         f"- highway-env {hw['versions'].get('highway_env')}, envpool "
         f"{hw['versions'].get('envpool')} (project venv), python {hw['versions']['python']}"
         + _side_line(report.get("envpool_side")),
         f"- load average at start {hw['load_avg_start']}, at end {hw.get('load_avg_end')}",
         f"- median of {report['args']['repeats']} timed runs; random actions, auto-reset "
-        f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, split across "
-        f"{report['args']['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
-        f"where num_envs divides, each in sequential chunks of {report['args']['chunk_envs']} "
-        f"envs (`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`); jit compiler options "
-        f"`{hw.get('compiler_options')}` (`jaxhighway.compiler_options()`)",
+        f"included; one jitted `lax.scan` of T steps over `vmap`-ed envs, " + _layout(report),
         f"- total wall time {report['total_wall_s']:.0f} s",
         "",
         "## jaxhighway",
         "",
-        "| env | num_envs | T | env-steps/s | min | max | wall s/run | compile s | episodes done |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| env | num_envs | T | env-steps/s | min | max | wall s/run | compile s "
+        "| episodes done | memory MiB |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in report["jaxhighway"]:
         lines.append(
             f"| {case_labels[r['env']]} | {r['num_envs']} | {r['steps']} "
             f"| {_fmt_rate(r['env_steps_per_s'])} | {_fmt_rate(r['env_steps_per_s_min'])} "
             f"| {_fmt_rate(r['env_steps_per_s_max'])} | {r['wall_s']:.3f} "
-            f"| {r['compile_s']:.1f} | {r['episodes_finished_in_timed_runs']} |"
+            f"| {r['compile_s']:.1f} | {r['episodes_finished_in_timed_runs']} "
+            f"| {memory_cell(r.get('memory'))} |"
         )
+    lines += [
+        "",
+        "memory MiB: XLA's temporaries of the compiled rollout / the carried states and "
+        "observations [/ the device allocator's peak, where the device reports one]",
+    ]
     if report["peers"]:
         lines += [
             "",
