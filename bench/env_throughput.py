@@ -765,5 +765,6 @@ def _write(report: dict[str, Any], out: str) -> tuple[Path, Path]:
     md_path.write_text(tables(report, CASE_LABELS, RATIO_NUM_ENVS))
     return json_path, md_path
 
+
 if __name__ == "__main__":
     main()
