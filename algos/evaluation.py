@@ -22,19 +22,22 @@ import numpy as np
 from flax import serialization
 
 import jaxhighway
-from algos import dqn, ippo
+from algos import dqn, ippo, mappo
 from jaxhighway import metrics
 
-ALGOS = {ippo.NAME: ippo, dqn.NAME: dqn}
+ALGOS = {ippo.NAME: ippo, mappo.NAME: mappo, dqn.NAME: dqn}
 
 POLICIES = ("greedy", "random", "idle")
 IDLE_ACTION = 1  # DiscreteMetaAction IDLE
 EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
-Config = ippo.Config | dqn.Config
+Config = ippo.Config | mappo.Config | dqn.Config
 
 
 def algo_of(config: Config):
-    """The algorithm module whose `Config` `config` is."""
+    """The algorithm module whose `Config` `config` is (its own class, not a base's)."""
+    for module in ALGOS.values():
+        if type(config) is module.Config:
+            return module
     for module in ALGOS.values():
         if isinstance(config, module.Config):
             return module
@@ -208,9 +211,13 @@ def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
         raise CheckpointError(f"{config_file} is not a valid {name} config: {e}") from None
     obs_ndim = len(env.env_config.single_observation_shape)
     network = algo.make_network(config, env.num_actions, obs_ndim)
-    obs = jnp.zeros((1, *env.observation_shape[1:]))
+    inputs = (
+        algo.init_inputs(env)
+        if hasattr(algo, "init_inputs")
+        else (jnp.zeros((1, *env.observation_shape[1:])),)
+    )
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
-    template = jax.vmap(lambda k: network.init(k, obs))(keys)
+    template = jax.vmap(lambda k: network.init(k, *inputs))(keys)
     try:
         params = serialization.from_bytes(template, checkpoint_file.read_bytes())
     except Exception as e:  # msgpack and flax raise several types for a bad file

@@ -120,39 +120,60 @@ class MLP(nn.Module):
 
 
 class ActorCritic(nn.Module):
-    """Separate actor and critic MLPs on the flattened observation (its last `obs_ndim`
-    axes: 2 for Kinematics, 3 for TimeToCollision)."""
+    """Separate actor and critic MLPs on flattened inputs: the actor on the observation
+    (its last `obs_ndim` axes: 2 for Kinematics, 3 for TimeToCollision), the critic on
+    the same observation (IPPO) or on its own input (its last `critic_ndim` axes; MAPPO's
+    global state, `algos.mappo`)."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (128, 128)
     activation: str = "tanh"
     obs_ndim: int = 2
+    critic_ndim: int | None = None  # None: the critic reads the observation
 
     def setup(self):
         self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
         self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
 
-    def __call__(self, x):
+    def __call__(self, x, critic_x=None):
+        critic_x = x if critic_x is None else critic_x
+        return self.policy(x), self.value(critic_x)
+
+    def policy(self, x):
+        """Actor only, (..., *observation shape) -> Categorical over (...)."""
         x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
-        return distrax.Categorical(logits=self.actor(x)), self.critic(x)[..., 0]
+        return distrax.Categorical(logits=self.actor(x))
 
     def value(self, x):
-        """Critic only, (..., *observation shape) -> (...)."""
-        return self.critic(x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1)))[..., 0]
+        """Critic only, (..., *critic input shape) -> (...)."""
+        ndim = self.obs_ndim if self.critic_ndim is None else self.critic_ndim
+        return self.critic(x.reshape((*x.shape[: x.ndim - ndim], -1)))[..., 0]
 
 
 def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> ActorCritic:
     return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation, obs_ndim)
 
 
+def critic_input(obs: jax.Array) -> jax.Array:
+    """IPPO's critic reads each agent's own observation: (num_envs, num_agents, ...) as is."""
+    return obs
+
+
+def init_inputs(env) -> tuple[jax.Array, ...]:
+    """Example inputs of `network.init` for one actor (observation; critic input)."""
+    obs = jnp.zeros((1, *env.observation_shape[-len(env.env_config.single_observation_shape) :]))
+    return (obs,)
+
+
 def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Array:
     """Most likely action of the actor: (..., obs_vehicles, num_features) -> (...) int32."""
-    pi, _ = network.apply(params, obs)
+    pi = network.apply(params, obs, method=ActorCritic.policy)
     return jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
 
 
 class Transition(NamedTuple):
     obs: jax.Array  # (num_actors, obs_vehicles, num_features)
+    critic_obs: jax.Array  # (num_actors, ...) the critic's input (IPPO: obs itself)
     action: jax.Array  # (num_actors,)
     log_prob: jax.Array  # (num_actors,)
     value: jax.Array  # (num_actors,) V(obs)
@@ -234,8 +255,15 @@ class TrainFns(NamedTuple):
     network: ActorCritic
 
 
-def make_train_fns(config: Config) -> TrainFns:
-    """Build `init`, `rollout` and `update_step` (all pure, vmappable over seeds)."""
+def make_train_fns(config: Config, algo=None) -> TrainFns:
+    """Build `init`, `rollout` and `update_step` (all pure, vmappable over seeds).
+
+    `algo`: the module whose `make_network`, `critic_input` and `init_inputs` to use
+    (default this one, IPPO; `algos.mappo` passes itself for a centralised critic).
+    """
+    import sys
+
+    algo = sys.modules[__name__] if algo is None else algo
     env, env_params = make_env(config)
     num_envs, num_steps, num_agents = config.num_envs, config.num_steps, env.num_agents
     num_actors = num_envs * num_agents
@@ -251,8 +279,16 @@ def make_train_fns(config: Config) -> TrainFns:
         raise ValueError(
             f"batch {batch_size} not divisible by num_minibatches={config.num_minibatches}"
         )
-    network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
+    network = algo.make_network(
+        config, env.num_actions, len(env.env_config.single_observation_shape)
+    )
     obs_shape = env.observation_shape[1:]  # one agent's
+    example_inputs = algo.init_inputs(env)
+    critic_shape = example_inputs[-1].shape[1:]  # one actor's critic input
+
+    def critic_batch(obs):
+        """(num_envs, num_agents, *obs_shape) -> (num_actors, *critic_shape)."""
+        return algo.critic_input(obs).reshape((num_actors, *critic_shape))
 
     def linear_schedule(count):
         frac = 1.0 - (count // (config.num_minibatches * config.update_epochs)) / num_updates
@@ -264,7 +300,7 @@ def make_train_fns(config: Config) -> TrainFns:
         params = env_params if params is None else params
         # INIT NETWORK
         rng, _rng = jax.random.split(rng)
-        network_params = network.init(_rng, jnp.zeros((1, *obs_shape)))
+        network_params = network.init(_rng, *example_inputs)
         tx = optax.chain(
             optax.clip_by_global_norm(config.max_grad_norm),
             optax.adam(linear_schedule if config.anneal_lr else config.lr, eps=1e-5),
@@ -296,7 +332,8 @@ def make_train_fns(config: Config) -> TrainFns:
         # SELECT ACTION
         rng, _rng = jax.random.split(rs.rng)
         obs_batch = rs.last_obs.reshape((num_actors, *obs_shape))
-        pi, value = network.apply(params, obs_batch)
+        critic_obs = critic_batch(rs.last_obs)
+        pi, value = network.apply(params, obs_batch, critic_obs)
         action = pi.sample(seed=_rng)
         log_prob = pi.log_prob(action)
 
@@ -308,14 +345,13 @@ def make_train_fns(config: Config) -> TrainFns:
         )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), rs.env_params)
         done = info["done"]  # (num_envs,) episode over, env auto-reset
         next_value = network.apply(
-            params,
-            info["final_observation"].reshape((num_actors, *obs_shape)),
-            method=ActorCritic.value,
+            params, critic_batch(info["final_observation"]), method=ActorCritic.value
         )
         valid = rs.alive
         cut = terminated | truncated | done[:, None]
         transition = Transition(
             obs=obs_batch,
+            critic_obs=critic_obs,
             action=action,
             log_prob=log_prob,
             value=value,
@@ -382,7 +418,7 @@ def make_train_fns(config: Config) -> TrainFns:
 
                 def _loss_fn(params, traj, gae, targets):
                     # RERUN NETWORK
-                    pi, value = network.apply(params, traj.obs)
+                    pi, value = network.apply(params, traj.obs, traj.critic_obs)
                     log_prob = pi.log_prob(traj.action)
                     mask = traj.valid
 
@@ -457,14 +493,15 @@ def make_train_fns(config: Config) -> TrainFns:
     return TrainFns(init, _update_step, rollout, num_updates, network)
 
 
-def make_train(config: Config) -> Callable[[jax.Array], dict]:
-    """`train(rng) -> {"runner_state", "metrics"}`; metrics are (num_updates,) scalars.
+def make_train(config: Config, algo=None) -> Callable[[jax.Array], dict]:
+    """`train(rng) -> {"runner_state", "metrics"}`; metrics are (num_updates,) scalars
+    (`algo`: see `make_train_fns`).
 
     Example:
         >>> keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
         >>> out = jax.jit(jax.vmap(make_train(config)))(keys)
     """
-    fns = make_train_fns(config)
+    fns = make_train_fns(config, algo)
 
     def train(rng):
         runner_state = fns.init(rng)
@@ -474,10 +511,13 @@ def make_train(config: Config) -> Callable[[jax.Array], dict]:
     return train
 
 
-def main():
-    config = tyro.cli(Config)
+def main(algo=None):
+    """Train from the command line and print the last update's metrics (`algo`: see
+    `make_train_fns`; its `Config` is parsed)."""
+    config = tyro.cli(Config if algo is None else algo.Config)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
-    train = jax.jit(jax.vmap(make_train(config)), compiler_options=jaxhighway.compiler_options())
+    train = make_train(config, algo)
+    train = jax.jit(jax.vmap(train), compiler_options=jaxhighway.compiler_options())
     out = jax.block_until_ready(train(keys))
     metrics = jax.tree.map(lambda x: np.asarray(x)[:, -1], out["metrics"])
     for name, value in metrics.items():

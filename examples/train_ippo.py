@@ -26,11 +26,11 @@ from algos import ippo, reporting  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
-class Args(ippo.Config):
-    """Train IPPO on multi-agent highway, then evaluate greedy vs random/idle baselines."""
+class ScriptArgs:
+    """The script's own options (beside the algorithm's config)."""
 
     run_dir: str | None = None
-    """Output folder (default: runs/ippo_<env_id>__<seed>__<timestamp>)."""
+    """Output folder (default: runs/<algo>_<env_id>__<seed>__<timestamp>)."""
     updates_per_chunk: int = 6
     """PPO updates per jitted chunk (one progress line per chunk); total updates are
     rounded down to a multiple of it."""
@@ -38,6 +38,11 @@ class Args(ippo.Config):
     """Evaluation episodes per policy (greedy and the random/idle baselines)."""
     eval_seed: int = 10_000
     """Seed of the evaluation episodes (shared by all policies)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Args(ippo.Config, ScriptArgs):
+    """Train IPPO on multi-agent highway, then evaluate greedy vs random/idle baselines."""
 
 
 def chunk_summary(m: dict[str, np.ndarray]) -> dict[str, float]:
@@ -48,21 +53,27 @@ def chunk_summary(m: dict[str, np.ndarray]) -> dict[str, float]:
 
 
 def main():
+    run(tyro.cli(Args), ippo)
+
+
+def run(args, algo) -> None:
+    """Train `algo` (`algos.ippo` or `algos.mappo`) with `args` (its Config's fields and
+    `ScriptArgs`') in jitted chunks, then save, evaluate and plot."""
     t_start = time.perf_counter()
-    args = tyro.cli(Args)
     steps_per_update = args.num_envs * args.num_steps
     num_updates = max(args.total_timesteps // steps_per_update, 1)
     chunk = min(args.updates_per_chunk, num_updates)
     num_chunks = num_updates // chunk
     num_updates = num_chunks * chunk
-    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(ippo.Config)}
-    config = ippo.Config(**{**fields, "total_timesteps": num_updates * steps_per_update})
-    run_dir = Path(args.run_dir or f"runs/ippo_{args.env_id}__{args.seed}__{int(time.time())}")
+    fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(algo.Config)}
+    config = algo.Config(**{**fields, "total_timesteps": num_updates * steps_per_update})
+    default_dir = f"runs/{algo.NAME}_{args.env_id}__{args.seed}__{int(time.time())}"
+    run_dir = Path(args.run_dir or default_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     print(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)")
 
     # COMPILE: init, and one chunk of `chunk` updates (ahead of time, to time it).
-    fns = ippo.make_train_fns(config)
+    fns = algo.make_train_fns(config)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
     t0 = time.perf_counter()
     runner_state = jax.block_until_ready(jax.jit(jax.vmap(fns.init))(keys))
