@@ -27,6 +27,16 @@ LANE = ("0", "1")  # highway-env's single road segment
 
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
+# The PPO learning tests' setup (IPPO, MAPPO): 2 agents among 4 IDM vehicles on 3 lanes,
+# 256 envs x 40 updates of 16 steps (~1 min on 2 CPUs).
+PPO_LEARNING_SETUP = dict(
+    controlled_vehicles=2,
+    vehicles_count=4,
+    lanes_count=3,
+    num_envs=256,
+    total_timesteps=256 * 16 * 40,
+    hidden_sizes=(64, 64),
+)
 
 
 # --------------------------------------------------------------------------- precision

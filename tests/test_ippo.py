@@ -14,6 +14,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import PPO_LEARNING_SETUP
 
 import jaxhighway
 from algos import evaluation, ippo
@@ -225,16 +226,9 @@ def test_train_script_smoke(tmp_path):
 
 @pytest.mark.slow
 def test_ippo_learns_small_config():
-    """2 agents among 4 IDM vehicles on 3 lanes, 256 envs x 40 updates (~1 min on 2 CPUs):
+    """`PPO_LEARNING_SETUP` (2 agents among 4 IDM vehicles, 3 lanes, 256 envs x 40 updates):
     the greedy policy reaches return 29 / 1% crashes (idle: 19.5 / 49%, random: 10 / 67%)."""
-    config = ippo.Config(
-        controlled_vehicles=2,
-        vehicles_count=4,
-        lanes_count=3,
-        num_envs=256,
-        total_timesteps=256 * 16 * 40,
-        hidden_sizes=(64, 64),
-    )
+    config = ippo.Config(**PPO_LEARNING_SETUP)
     out = jax.jit(jax.vmap(ippo.make_train(config)))(jax.random.split(jax.random.key(0), 1))
     params = out["runner_state"].train_state.params
     results = evaluation.evaluate_policies(config, params, num_episodes=256, seed=1)

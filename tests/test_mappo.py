@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import PPO_LEARNING_SETUP
 
 from algos import evaluation, ippo, mappo
 
@@ -84,14 +85,7 @@ def test_greedy_action_uses_the_actor_only(tiny_train):
 def test_mappo_learns_small_config():
     """The IPPO learning test's setup (2 agents among 4 IDM vehicles, 3 lanes, 256 envs x
     40 updates) with the centralised critic."""
-    config = mappo.Config(
-        controlled_vehicles=2,
-        vehicles_count=4,
-        lanes_count=3,
-        num_envs=256,
-        total_timesteps=256 * 16 * 40,
-        hidden_sizes=(64, 64),
-    )
+    config = mappo.Config(**PPO_LEARNING_SETUP)
     out = jax.jit(jax.vmap(mappo.make_train(config)))(jax.random.split(jax.random.key(0), 1))
     params = out["runner_state"].train_state.params
     results = evaluation.evaluate_policies(config, params, num_episodes=256, seed=1)
