@@ -26,6 +26,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
 from algos import dqn, reporting  # noqa: E402
+from algos.event_log import EventWriter  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +42,9 @@ class Args(dqn.Config):
     """Evaluation episodes per policy (greedy and the random/idle baselines)."""
     eval_seed: int = 10_000
     """Seed of the evaluation episodes (shared by all policies)."""
+    tensorboard: bool = True
+    """Also write each chunk's metrics (mean over seeds) as TensorBoard event files in
+    <run_dir>/tensorboard (`tensorboard --logdir runs`)."""
 
 
 def main():
@@ -75,6 +79,7 @@ def main():
     # TRAIN: jitted chunks; log between them.
     history: dict[str, list] = {}
     t_train = time.perf_counter()
+    events = EventWriter(run_dir / "tensorboard") if args.tensorboard else None
     with open(run_dir / "progress.csv", "w", newline="") as f:
         writer = None
         for c in range(num_chunks):
@@ -93,6 +98,10 @@ def main():
                     writer.writerow(["chunk", "seed", "wall_s", "env_steps_per_s", *row])
                 writer.writerow([c, s, round(wall, 2), round(sps), *row.values()])
             f.flush()
+            if events:
+                step = int(per_seed[0]["env_steps"])
+                means = {f"train/{k}": np.mean([row[k] for row in per_seed]) for k in per_seed[0]}
+                events.scalars(step, {**means, "train/env_steps_per_s": sps})
             for k in per_seed[0]:
                 history.setdefault(k, []).append([row[k] for row in per_seed])
             cs = dqn.summarize(stats, agents)
@@ -102,6 +111,8 @@ def main():
                   f"{cs['epsilon']:.2f} | loss {cs['loss']:.4f} "
                   f"| Q {cs['q_mean']:.2f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
+    if events:
+        events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
     network_params = runner_state.train_state.params

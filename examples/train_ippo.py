@@ -23,6 +23,7 @@ import tyro
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
 from algos import ippo, reporting  # noqa: E402
+from algos.event_log import EventWriter  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +39,9 @@ class ScriptArgs:
     """Evaluation episodes per policy (greedy and the random/idle baselines)."""
     eval_seed: int = 10_000
     """Seed of the evaluation episodes (shared by all policies)."""
+    tensorboard: bool = True
+    """Also write each update's metrics (mean over seeds) as TensorBoard event files in
+    <run_dir>/tensorboard (`tensorboard --logdir runs`)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -86,6 +90,7 @@ def run(args, algo) -> None:
 
     # TRAIN: jitted chunks; log between them.
     history, t_train = {}, time.perf_counter()
+    events = EventWriter(run_dir / "tensorboard") if args.tensorboard else None
     with open(run_dir / "metrics.csv", "w", newline="") as f_m, \
          open(run_dir / "progress.csv", "w", newline="") as f_p:  # fmt: skip
         metrics_csv, progress_csv = csv.writer(f_m), csv.writer(f_p)
@@ -100,6 +105,9 @@ def run(args, algo) -> None:
                 metrics_csv.writerow(["seed", "update", *m])
             for s, u in np.ndindex(config.num_seeds, chunk):
                 metrics_csv.writerow([s, c * chunk + u, *(m[k][s, u] for k in m)])
+            for u in range(chunk) if events else ():
+                step = int(m["env_steps"][0, u])
+                events.scalars(step, {f"train/{k}": np.mean(v[:, u]) for k, v in m.items()})
             for k, v in m.items():
                 history[k] = np.concatenate([history[k], v], axis=1) if k in history else v
             steps, cs = int(m["env_steps"][0, -1]), chunk_summary(m)
@@ -110,6 +118,8 @@ def run(args, algo) -> None:
                   f" | return {cs['episode_return']:6.2f} | crash {cs['crash_rate']:6.1%}"
                   f" | speed {cs['speed']:5.2f} | entropy {cs['entropy']:.3f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
+    if events:
+        events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
     network_params = runner_state.train_state.params

@@ -27,6 +27,20 @@ LANE = ("0", "1")  # highway-env's single road segment
 
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
+# The PPO tests' tiny setup (IPPO, MAPPO): 2 updates of 2 envs x 8 steps; 3-step episodes,
+# so most rollouts hold truncations.
+PPO_TINY_SETUP = dict(
+    controlled_vehicles=2,
+    vehicles_count=3,
+    lanes_count=3,
+    duration=3,
+    num_envs=2,
+    num_steps=8,
+    total_timesteps=32,
+    update_epochs=2,
+    num_minibatches=2,
+    hidden_sizes=(16,),
+)
 # The PPO learning tests' setup (IPPO, MAPPO): 2 agents among 4 IDM vehicles on 3 lanes,
 # 256 envs x 40 updates of 16 steps (~1 min on 2 CPUs).
 PPO_LEARNING_SETUP = dict(

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from algos import dqn, evaluation
+from algos.event_log import read_scalars
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -197,6 +198,8 @@ def test_train_script_smoke(tmp_path):
         "rollout.gif",
     ):
         assert (run_dir / name).exists(), name
+    (events,) = (run_dir / "tensorboard").glob("events.out.tfevents.*")
+    assert "train/episode_return" in {tag for _, tag, _ in read_scalars(events)}
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["algo"] == "dqn" and summary["train"]["env_steps"] == 16
     assert set(summary["baselines"]) == {"random", "idle"}

@@ -14,29 +14,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import PPO_LEARNING_SETUP
+from helpers import PPO_LEARNING_SETUP, PPO_TINY_SETUP
 
 import jaxhighway
 from algos import evaluation, ippo
+from algos.event_log import read_scalars
 
 REPO = Path(__file__).resolve().parents[1]
 GAMMA, GAE_LAMBDA = 0.9, 0.8
 
-# 2 updates of 2 envs x 8 steps; 3-step episodes, so most rollouts hold truncations.
-TINY = ippo.Config(
-    controlled_vehicles=2,
-    vehicles_count=3,
-    lanes_count=3,
-    duration=3,
-    num_envs=2,
-    num_steps=8,
-    total_timesteps=32,
-    update_epochs=2,
-    num_minibatches=2,
-    hidden_sizes=(16,),
-    gamma=GAMMA,
-    gae_lambda=GAE_LAMBDA,
-)
+TINY = ippo.Config(**PPO_TINY_SETUP, gamma=GAMMA, gae_lambda=GAE_LAMBDA)
 
 
 @pytest.fixture(scope="module")
@@ -218,6 +205,8 @@ def test_train_script_smoke(tmp_path):
         "rollout.gif",
     ):
         assert (run_dir / name).exists(), name
+    (events,) = (run_dir / "tensorboard").glob("events.out.tfevents.*")
+    assert "train/episode_return" in {tag for _, tag, _ in read_scalars(events)}
     summary = json.loads((run_dir / "summary.json").read_text())
     assert summary["train"]["env_steps"] == 16
     assert set(summary["baselines"]) == {"random", "idle"}

@@ -8,22 +8,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import PPO_LEARNING_SETUP
+from helpers import PPO_LEARNING_SETUP, PPO_TINY_SETUP
 
 from algos import evaluation, ippo, mappo
 
-TINY = mappo.Config(
-    controlled_vehicles=2,
-    vehicles_count=3,
-    lanes_count=3,
-    duration=3,
-    num_envs=2,
-    num_steps=8,
-    total_timesteps=32,
-    update_epochs=2,
-    num_minibatches=2,
-    hidden_sizes=(16,),
-)
+TINY = mappo.Config(**PPO_TINY_SETUP)
 
 
 def test_global_state_holds_every_agents_observation_and_its_id():
