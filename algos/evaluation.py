@@ -211,11 +211,7 @@ def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
         raise CheckpointError(f"{config_file} is not a valid {name} config: {e}") from None
     obs_ndim = len(env.env_config.single_observation_shape)
     network = algo.make_network(config, env.num_actions, obs_ndim)
-    inputs = (
-        algo.init_inputs(env)
-        if hasattr(algo, "init_inputs")
-        else (jnp.zeros((1, *env.observation_shape[1:])),)
-    )
+    inputs = getattr(algo, "init_inputs", ippo.init_inputs)(env)  # DQN: the observation
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     template = jax.vmap(lambda k: network.init(k, *inputs))(keys)
     try:

@@ -22,6 +22,7 @@ Differences from PureJaxRL / JaxMARL:
 """
 
 import dataclasses
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any, Literal, NamedTuple
 
@@ -154,15 +155,14 @@ def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> ActorCr
     return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation, obs_ndim)
 
 
-def critic_input(obs: jax.Array) -> jax.Array:
-    """IPPO's critic reads each agent's own observation: (num_envs, num_agents, ...) as is."""
-    return obs
+# The critic's input from the agents' observations (num_envs, num_agents, ...), or None:
+# IPPO's critic reads each actor's own observation (`algos.mappo` gives a global state).
+critic_input = None
 
 
 def init_inputs(env) -> tuple[jax.Array, ...]:
     """Example inputs of `network.init` for one actor (observation; critic input)."""
-    obs = jnp.zeros((1, *env.observation_shape[-len(env.env_config.single_observation_shape) :]))
-    return (obs,)
+    return (jnp.zeros((1, *env.observation_shape[1:])),)
 
 
 def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Array:
@@ -173,7 +173,7 @@ def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Arra
 
 class Transition(NamedTuple):
     obs: jax.Array  # (num_actors, obs_vehicles, num_features)
-    critic_obs: jax.Array  # (num_actors, ...) the critic's input (IPPO: obs itself)
+    critic_obs: jax.Array | None  # (num_actors, ...) the critic's input; None: obs
     action: jax.Array  # (num_actors,)
     log_prob: jax.Array  # (num_actors,)
     value: jax.Array  # (num_actors,) V(obs)
@@ -261,8 +261,6 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
     `algo`: the module whose `make_network`, `critic_input` and `init_inputs` to use
     (default this one, IPPO; `algos.mappo` passes itself for a centralised critic).
     """
-    import sys
-
     algo = sys.modules[__name__] if algo is None else algo
     env, env_params = make_env(config)
     num_envs, num_steps, num_agents = config.num_envs, config.num_steps, env.num_agents
@@ -287,7 +285,10 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
     critic_shape = example_inputs[-1].shape[1:]  # one actor's critic input
 
     def critic_batch(obs):
-        """(num_envs, num_agents, *obs_shape) -> (num_actors, *critic_shape)."""
+        """(num_envs, num_agents, *obs_shape) -> (num_actors, *critic_shape), or None
+        where the critic reads the observation (IPPO: no second copy in the rollout)."""
+        if algo.critic_input is None:
+            return None
         return algo.critic_input(obs).reshape((num_actors, *critic_shape))
 
     def linear_schedule(count):
@@ -344,9 +345,11 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
             env.step_auto_reset, in_axes=(0, 0, 0, None)
         )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), rs.env_params)
         done = info["done"]  # (num_envs,) episode over, env auto-reset
-        next_value = network.apply(
-            params, critic_batch(info["final_observation"]), method=ActorCritic.value
-        )
+        final_obs = info["final_observation"]
+        final_critic = critic_batch(final_obs)
+        if final_critic is None:
+            final_critic = final_obs.reshape((num_actors, *obs_shape))
+        next_value = network.apply(params, final_critic, method=ActorCritic.value)
         valid = rs.alive
         cut = terminated | truncated | done[:, None]
         transition = Transition(

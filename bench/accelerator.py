@@ -24,14 +24,9 @@ ACCELERATOR_STEPS = {1024: 128, 4096: 128, 16384: 64, 65536: 32}
 MIB = 2.0**20
 
 
-def on_accelerator() -> bool:
-    """Whether JAX's default backend is not the CPU (starts the backend)."""
-    return jax.default_backend() != "cpu"
-
-
 def accelerator_steps(num_envs: int) -> int:
-    """Scan length T for `num_envs` on the accelerator path: the table's, else the one
-    of the largest listed batch not above it (at least 32)."""
+    """Scan length T for `num_envs` on the accelerator path: the table's, else that of
+    the largest listed batch below it (of the smallest for smaller batches)."""
     if num_envs in ACCELERATOR_STEPS:
         return ACCELERATOR_STEPS[num_envs]
     below = [n for n in ACCELERATOR_STEPS if n <= num_envs]

@@ -105,9 +105,10 @@ def run(args, algo) -> None:
                 metrics_csv.writerow(["seed", "update", *m])
             for s, u in np.ndindex(config.num_seeds, chunk):
                 metrics_csv.writerow([s, c * chunk + u, *(m[k][s, u] for k in m)])
-            for u in range(chunk) if events else ():
-                step = int(m["env_steps"][0, u])
-                events.scalars(step, {f"train/{k}": np.mean(v[:, u]) for k, v in m.items()})
+            if events:
+                for u in range(chunk):
+                    means = {f"train/{k}": np.mean(v[:, u]) for k, v in m.items()}
+                    events.scalars(int(m["env_steps"][0, u]), means)
             for k, v in m.items():
                 history[k] = np.concatenate([history[k], v], axis=1) if k in history else v
             steps, cs = int(m["env_steps"][0, -1]), chunk_summary(m)
