@@ -8,9 +8,13 @@ al. 2015 (DQN), van Hasselt et al. 2016 (Double DQN); IDQN after Tan 1993 / Tamp
 Differences from PureJaxRL:
 - Each training seed has its own key all the way down (no constant key overwritten inside
   `train`), so `jax.vmap(make_train(config))(split(key, n))` trains n different runs.
-- The buffer is flashbax's *item* buffer of explicit transitions `(obs, action, reward,
-  next_obs, terminated, valid)`, with `next_obs = info["final_observation"]`, the true next
-  observation before any auto-reset. Targets bootstrap through truncation (time limit, or
+- The replay buffer (`algos.replay`) holds explicit transitions `(obs, action, reward,
+  next_obs, terminated, valid)` per env, with `next_obs = info["final_observation"]`, the
+  true next observation before any auto-reset, and a minibatch takes `batch_size /
+  num_envs` transitions of every env (a stratified uniform draw; flashbax's item buffer
+  before). With one key per env for exploration and sampling, and the loss a global sum
+  over a global count, training is data-parallel over devices (`algos.parallel`) with the
+  same updates on any device count. Targets bootstrap through truncation (time limit, or
   the episode ending because agent 0 crashed) and not through termination:
   `y = r + gamma * (1 - terminated) * Q_target(next_obs, a*)`.
 - Multi-agent (IDQN): every controlled vehicle is an independent learner, and they share
@@ -28,7 +32,6 @@ import dataclasses
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
-import flashbax as fbx
 import flax.linen as nn
 import jax
 import jax.numpy as jnp
@@ -38,7 +41,9 @@ import tyro
 from flax.training.train_state import TrainState
 
 import jaxhighway
+from algos import replay
 from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.parallel import Collectives
 from jaxhighway.config import resolve_config
 
 NAME = "dqn"
@@ -64,11 +69,13 @@ class Config(RunConfig):
     total_timesteps: int = 960_000
     """Total env steps (summed over envs)."""
     buffer_size: int = 200_000
-    """Replay buffer capacity [transitions] (agent transitions in IDQN)."""
+    """Replay buffer capacity [transitions] (agent transitions in IDQN; rounded up to a
+    multiple of num_envs * controlled_vehicles)."""
     learning_starts: int = 2_000
     """Transitions in the buffer before the first gradient step."""
     batch_size: int = 128
-    """Transitions per gradient step."""
+    """Transitions per gradient step (a multiple of num_envs: an equal share from each
+    env's replay)."""
     gradient_steps: int = 1
     """Gradient steps per batched env step (of `num_envs` envs)."""
     lr: float = 5e-4
@@ -156,8 +163,12 @@ class DQNTrainState(TrainState):
 
 
 class RunnerState(NamedTuple):
+    # The fields with an env axis, split over devices (`algos.parallel.specs`).
+    ENV_FIELDS = ("replay", "env_state", "last_obs", "alive", "ep_return", "ep_crashed",
+                  "ep_length")  # fmt: skip
+
     train_state: DQNTrainState
-    buffer_state: Any  # flashbax TrajectoryBufferState
+    replay: Any  # Transition, leaves (num_envs, capacity, num_agents, ...) (`algos.replay`)
     env_state: Any  # jaxhighway.EnvState, batched over num_envs
     last_obs: jax.Array  # (num_envs, num_agents, obs_vehicles, num_features)
     alive: jax.Array  # (num_envs, num_agents) not yet terminated in this episode
@@ -242,6 +253,11 @@ def _check(config: Config, transitions_per_step: int) -> None:
         )
     if config.batch_size > config.buffer_size:
         raise ValueError(f"batch_size={config.batch_size} > buffer_size={config.buffer_size}")
+    if config.batch_size % config.num_envs:
+        raise ValueError(
+            f"batch_size={config.batch_size} must be a multiple of num_envs="
+            f"{config.num_envs} (each gradient step samples every env's replay equally)"
+        )
     if not config.batch_size <= max(config.learning_starts, 1) <= config.buffer_size:
         raise ValueError(
             f"learning_starts={config.learning_starts} must be in "
@@ -249,25 +265,29 @@ def _check(config: Config, transitions_per_step: int) -> None:
         )
 
 
-def make_train_fns(config: Config) -> TrainFns:
+def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
     """Build `init` and `iteration` (pure, vmappable over seeds). One iteration steps the
     `num_envs` envs once with the epsilon-greedy policy, adds the transitions to the buffer
     and, once the buffer holds `learning_starts` transitions, takes `gradient_steps`
-    gradient steps."""
+    gradient steps.
+
+    `num_devices`: `init` builds the whole batch; `iteration` steps one device's share of
+    the envs (and of the replay) and sums gradients across devices, for
+    `algos.parallel.shard` (with 1, it is the whole single-device function).
+    """
     env, env_params = make_env(config)
     num_envs, num_agents = config.num_envs, env.num_agents
-    num_actors = num_envs * num_agents
-    _check(config, num_actors)
+    _check(config, num_envs * num_agents)
+    if num_devices < 1 or num_envs % num_devices:
+        raise ValueError(f"num_envs={num_envs} is not divisible by num_devices={num_devices}")
+    col = Collectives(num_envs, num_devices)
     num_iterations = config.total_timesteps // num_envs
     network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
     obs_shape = env.observation_shape[1:]  # one agent's
     float_dtype = jnp.float32
-    buffer = fbx.make_item_buffer(
-        max_length=config.buffer_size,
-        min_length=max(config.learning_starts, config.batch_size),
-        sample_batch_size=config.batch_size,
-        add_batches=True,
-    )
+    capacity = -(-config.buffer_size // (num_envs * num_agents))  # env steps kept per env
+    min_steps = -(-max(config.learning_starts, config.batch_size) // (num_envs * num_agents))
+    per_env = config.batch_size // num_envs
 
     def init(rng) -> RunnerState:
         rng, key_net, key_env = jax.random.split(rng, 3)
@@ -294,7 +314,7 @@ def make_train_fns(config: Config) -> TrainFns:
         )
         return RunnerState(
             train_state=train_state,
-            buffer_state=buffer.init(item),
+            replay=replay.init(item, num_envs, capacity, num_agents),
             env_state=env_state,
             last_obs=obs.astype(float_dtype),
             alive=jnp.ones((num_envs, num_agents), bool),
@@ -305,7 +325,9 @@ def make_train_fns(config: Config) -> TrainFns:
             rng=rng,
         )
 
-    def _loss(params, target_params, batch: Transition):
+    def _loss(params, target_params, batch: Transition, count):
+        """This device's part of the batch loss and mean Q: sums over its samples
+        divided by the global count of valid ones."""
         q = network.apply(params, batch.obs)
         q_taken = jnp.take_along_axis(q, batch.action[:, None], axis=-1)[:, 0]
         next_obs = batch.next_obs
@@ -317,16 +339,18 @@ def make_train_fns(config: Config) -> TrainFns:
         )  # fmt: skip
         y = jax.lax.stop_gradient(y)
         weight = batch.valid.astype(float_dtype)
-        loss = jnp.sum(optax.huber_loss(q_taken, y) * weight) / jnp.maximum(jnp.sum(weight), 1)
-        return loss, jnp.sum(q_taken * weight) / jnp.maximum(jnp.sum(weight), 1)
+        loss = jnp.sum(optax.huber_loss(q_taken, y) * weight) / count
+        return loss, jnp.sum(q_taken * weight) / count
 
     def _gradient_step(carry, key):
-        train_state, buffer_state = carry
-        batch = buffer.sample(buffer_state, key).experience
+        train_state, storage, steps = carry
+        batch = replay.sample(storage, steps, col.env_keys(key), per_env)
+        count = jnp.maximum(col.psum(jnp.sum(batch.valid.astype(float_dtype))), 1.0)
         (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
-            train_state.params, train_state.target_params, batch
+            train_state.params, train_state.target_params, batch, count
         )
-        train_state = train_state.apply_gradients(grads=grads)
+        loss, q_mean = col.psum((loss, q_mean))
+        train_state = train_state.apply_gradients(grads=col.psum(grads))
         steps = train_state.gradient_steps + 1
         update_target = steps % config.target_update_interval == 0
         target_params = jax.tree.map(
@@ -335,50 +359,52 @@ def make_train_fns(config: Config) -> TrainFns:
             train_state.params,
         )
         train_state = train_state.replace(target_params=target_params, gradient_steps=steps)
-        return (train_state, buffer_state), (loss, q_mean)
+        return (train_state, storage, steps), (loss, q_mean)
 
-    def _learn(train_state, buffer_state, key):
+    def _learn(train_state, storage, steps, key):
         keys = jax.random.split(key, config.gradient_steps)
-        (train_state, _), (loss, q_mean) = jax.lax.scan(
-            _gradient_step, (train_state, buffer_state), keys
+        (train_state, *_), (loss, q_mean) = jax.lax.scan(
+            _gradient_step, (train_state, storage, steps), keys
         )
         return train_state, jnp.mean(loss), jnp.mean(q_mean)
 
-    def _skip(train_state, buffer_state, key):
+    def _skip(train_state, storage, steps, key):
         nan = jnp.full((), jnp.nan, float_dtype)
         return train_state, nan, nan
 
     def iteration(rs: RunnerState, unused=None):
         rng, key_eps, key_rand, key_step, key_learn = jax.random.split(rs.rng, 5)
 
-        # EPSILON-GREEDY ACTION (one decision per agent)
+        # EPSILON-GREEDY ACTION (one decision per agent; one key per env)
         epsilon = linear_epsilon(config, rs.env_steps)
         greedy = greedy_action(network, rs.train_state.params, rs.last_obs)
-        random = jax.random.randint(key_rand, greedy.shape, 0, env.num_actions, jnp.int32)
-        explore = jax.random.uniform(key_eps, greedy.shape) < epsilon
-        action = jnp.where(explore, random, greedy)
+        random = jax.vmap(lambda k: jax.random.randint(k, (num_agents,), 0, env.num_actions))(
+            col.env_keys(key_rand)
+        )
+        explore = jax.vmap(lambda k: jax.random.uniform(k, (num_agents,)))(col.env_keys(key_eps))
+        action = jnp.where(explore < epsilon, random.astype(jnp.int32), greedy)
 
         # STEP ENV
         obs, env_state, reward, terminated, truncated, info = jax.vmap(
             env.step_auto_reset, in_axes=(0, 0, 0, None)
-        )(jax.random.split(key_step, num_envs), rs.env_state, action, env_params)
+        )(col.env_keys(key_step), rs.env_state, action, env_params)
         done = info["done"]  # (num_envs,) the episode ended; the env was reset
         valid = rs.alive
-        flat = lambda x: x.reshape((num_actors, *x.shape[2:]))  # noqa: E731
         transitions = Transition(
-            obs=flat(rs.last_obs),
-            action=flat(action),
-            reward=flat(reward.astype(float_dtype)),
-            next_obs=flat(info["final_observation"].astype(float_dtype)),
-            terminated=flat(terminated),
-            valid=flat(valid),
+            obs=rs.last_obs,
+            action=action,
+            reward=reward,
+            next_obs=info["final_observation"],
+            terminated=terminated,
+            valid=valid,
         )
-        buffer_state = buffer.add(rs.buffer_state, transitions)
+        step = rs.env_steps // num_envs  # env steps added before this one
+        storage = replay.add(rs.replay, transitions, step)
 
         # LEARN
-        learn = (config.gradient_steps > 0) & buffer.can_sample(buffer_state)
+        learn = (config.gradient_steps > 0) & (step + 1 >= min_steps)
         train_state, loss, q_mean = jax.lax.cond(
-            learn, _learn, _skip, rs.train_state, buffer_state, key_learn
+            learn, _learn, _skip, rs.train_state, storage, step + 1, key_learn
         )
 
         # EPISODE STATISTICS (per agent, over the steps it was alive)
@@ -388,19 +414,23 @@ def make_train_fns(config: Config) -> TrainFns:
         done_a = jnp.broadcast_to(done[:, None], valid.shape)
         stats = {
             "env_steps": rs.env_steps + num_envs,
-            "episodes": jnp.sum(done),
-            "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
-            "crash_sum": jnp.sum(done_a & ep_crashed),
-            "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
-            "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
-            "valid_sum": jnp.sum(valid),
+            **col.psum(
+                {
+                    "episodes": jnp.sum(done),
+                    "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
+                    "crash_sum": jnp.sum(done_a & ep_crashed),
+                    "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
+                    "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
+                    "valid_sum": jnp.sum(valid),
+                }
+            ),
             "loss": loss,
             "q_mean": q_mean,
             "epsilon": epsilon,
         }
         rs = RunnerState(
             train_state=train_state,
-            buffer_state=buffer_state,
+            replay=storage,
             env_state=env_state,
             last_obs=obs.astype(float_dtype),
             alive=jnp.where(done_a, True, rs.alive & ~terminated),

@@ -19,6 +19,11 @@ Differences from PureJaxRL / JaxMARL:
   `jax.debug.callback`; the scanned `metrics` history is the record of truth.
 - Evaluation (greedy/random/idle on shared episodes) and checkpoints live in
   `algos/evaluation.py`.
+- Data-parallel over devices (`algos.parallel`), with the same updates on any device
+  count: actions are sampled with one key per env, minibatches are stratified per env
+  (each minibatch takes `num_steps * num_agents / num_minibatches` of every env's samples,
+  in a per-env random order), and the losses, advantage normalisation and statistics are
+  global sums over global counts.
 """
 
 import dataclasses
@@ -38,6 +43,7 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.parallel import Collectives
 
 NAME = "ippo"
 
@@ -185,6 +191,9 @@ class Transition(NamedTuple):
 
 
 class RunnerState(NamedTuple):
+    # The fields with an env axis, split over devices (`algos.parallel.specs`).
+    ENV_FIELDS = ("env_state", "last_obs", "alive", "ep_return", "ep_crashed", "ep_length")
+
     train_state: TrainState
     env_state: Any  # jaxhighway.EnvState, batched over num_envs
     last_obs: jax.Array  # (num_envs, num_agents, obs_vehicles, num_features)
@@ -240,11 +249,6 @@ def compute_gae(
     return advantages, advantages + value
 
 
-def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
-    mask = mask.astype(x.dtype)
-    return jnp.sum(x * mask) / jnp.maximum(jnp.sum(mask), 1.0)
-
-
 class TrainFns(NamedTuple):
     """Pieces of `train`, so a host loop can run jitted chunks of updates between logs."""
 
@@ -255,28 +259,36 @@ class TrainFns(NamedTuple):
     network: ActorCritic
 
 
-def make_train_fns(config: Config, algo=None) -> TrainFns:
+def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
     """Build `init`, `rollout` and `update_step` (all pure, vmappable over seeds).
 
     `algo`: the module whose `make_network`, `critic_input` and `init_inputs` to use
     (default this one, IPPO; `algos.mappo` passes itself for a centralised critic).
+    `num_devices`: `init` builds the whole batch of `num_envs` envs; `rollout` and
+    `update_step` step one device's share of it and reduce across devices, for
+    `algos.parallel.shard` (with 1, they are the whole single-device functions).
     """
     algo = sys.modules[__name__] if algo is None else algo
     env, env_params = make_env(config)
     num_envs, num_steps, num_agents = config.num_envs, config.num_steps, env.num_agents
-    num_actors = num_envs * num_agents
     num_updates = config.total_timesteps // (num_steps * num_envs)
-    batch_size = num_steps * num_actors
-    minibatch_size = batch_size // config.num_minibatches
+    env_samples = num_steps * num_agents  # one env's samples in a rollout
     if num_updates < 1:
         raise ValueError(
             f"total_timesteps={config.total_timesteps} < num_steps*num_envs="
             f"{num_steps * num_envs}: no update would run"
         )
-    if batch_size % config.num_minibatches:
+    if env_samples % config.num_minibatches:
         raise ValueError(
-            f"batch {batch_size} not divisible by num_minibatches={config.num_minibatches}"
+            f"num_minibatches={config.num_minibatches} must divide num_steps * "
+            f"controlled_vehicles = {env_samples} (every minibatch takes an equal share "
+            "of each env's samples)"
         )
+    if num_devices < 1 or num_envs % num_devices:
+        raise ValueError(f"num_envs={num_envs} is not divisible by num_devices={num_devices}")
+    col = Collectives(num_envs, num_devices)
+    local_envs = col.local_envs
+    num_actors = local_envs * num_agents  # on this device
     network = algo.make_network(
         config, env.num_actions, len(env.env_config.single_observation_shape)
     )
@@ -330,20 +342,22 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
         rs = runner_state
         params = rs.train_state.params
 
-        # SELECT ACTION
+        # SELECT ACTION (one key per env: the same draws on any device count)
         rng, _rng = jax.random.split(rs.rng)
         obs_batch = rs.last_obs.reshape((num_actors, *obs_shape))
         critic_obs = critic_batch(rs.last_obs)
         pi, value = network.apply(params, obs_batch, critic_obs)
-        action = pi.sample(seed=_rng)
+        logits = pi.logits.reshape((local_envs, num_agents, -1))
+        action = jax.vmap(jax.random.categorical)(col.env_keys(_rng), logits)
+        action = action.reshape(num_actors)
         log_prob = pi.log_prob(action)
 
         # STEP ENV
         rng, _rng = jax.random.split(rng)
-        rng_step = jax.random.split(_rng, num_envs)
         obsv, env_state, reward, terminated, truncated, info = jax.vmap(
             env.step_auto_reset, in_axes=(0, 0, 0, None)
-        )(rng_step, rs.env_state, action.reshape((num_envs, num_agents)), rs.env_params)
+        )(col.env_keys(_rng), rs.env_state, action.reshape((local_envs, num_agents)),
+          rs.env_params)  # fmt: skip
         done = info["done"]  # (num_envs,) episode over, env auto-reset
         final_obs = info["final_observation"]
         final_critic = critic_batch(final_obs)
@@ -415,61 +429,69 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
         advantages, targets = _calculate_gae(traj_batch)
 
         # UPDATE NETWORK
+        def _loss_fn(params, traj, gae, targets, count):
+            """This device's part of the minibatch loss: sums over its samples divided
+            by the global sample count (the device parts sum to the global mean)."""
+            pi, value = network.apply(params, traj.obs, traj.critic_obs)
+            log_prob = pi.log_prob(traj.action)
+            mask = traj.valid.astype(value.dtype)
+
+            def mean(x):
+                return jnp.sum(x * mask) / count
+
+            # CALCULATE VALUE LOSS
+            value_pred_clipped = traj.value + (value - traj.value).clip(
+                -config.clip_eps, config.clip_eps
+            )
+            value_losses = jnp.square(value - targets)
+            value_losses_clipped = jnp.square(value_pred_clipped - targets)
+            value_loss = 0.5 * mean(jnp.maximum(value_losses, value_losses_clipped))
+
+            # CALCULATE ACTOR LOSS
+            log_ratio = log_prob - traj.log_prob
+            ratio = jnp.exp(log_ratio)
+            loss_actor1 = ratio * gae
+            loss_actor2 = jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * gae
+            loss_actor = -mean(jnp.minimum(loss_actor1, loss_actor2))
+            entropy = mean(pi.entropy())
+
+            total_loss = loss_actor + config.vf_coef * value_loss - config.ent_coef * entropy
+            approx_kl = mean((ratio - 1.0) - log_ratio)
+            clip_frac = mean(jnp.abs(ratio - 1.0) > config.clip_eps)
+            return total_loss, (value_loss, loss_actor, entropy, approx_kl, clip_frac)
+
+        def _update_minbatch(train_state, batch_info):
+            traj, gae, targets = batch_info
+            # Global count and advantage normalisation (they do not depend on params).
+            mask = traj.valid.astype(gae.dtype)
+            count = jnp.maximum(col.psum(jnp.sum(mask)), 1.0)
+            gae_mean = col.psum(jnp.sum(gae * mask)) / count
+            gae_std = jnp.sqrt(col.psum(jnp.sum(jnp.square(gae - gae_mean) * mask)) / count)
+            gae = (gae - gae_mean) / (gae_std + 1e-8)
+            grad_fn = jax.value_and_grad(_loss_fn, has_aux=True)
+            losses, grads = grad_fn(train_state.params, traj, gae, targets, count)
+            train_state = train_state.apply_gradients(grads=col.psum(grads))
+            total_loss, aux = col.psum(losses)
+            return train_state, (total_loss, *aux)
+
+        def _minibatches(x, order):
+            """(num_steps, num_actors, ...) -> (num_minibatches, local_envs * share, ...):
+            minibatch m holds the m-th `share` of every env's samples in `order`."""
+            share = env_samples // config.num_minibatches
+            x = x.reshape((num_steps, local_envs, env_samples // num_steps, *x.shape[2:]))
+            x = jnp.moveaxis(x, 0, 1).reshape((local_envs, env_samples, *x.shape[3:]))
+            x = jax.vmap(lambda samples, o: samples[o])(x, order)
+            x = x.reshape((local_envs, config.num_minibatches, share, *x.shape[2:]))
+            return jnp.moveaxis(x, 1, 0).reshape((config.num_minibatches, -1, *x.shape[3:]))
+
         def _update_epoch(update_state, unused):
-            def _update_minbatch(train_state, batch_info):
-                traj, gae, targets = batch_info
-
-                def _loss_fn(params, traj, gae, targets):
-                    # RERUN NETWORK
-                    pi, value = network.apply(params, traj.obs, traj.critic_obs)
-                    log_prob = pi.log_prob(traj.action)
-                    mask = traj.valid
-
-                    # CALCULATE VALUE LOSS
-                    value_pred_clipped = traj.value + (value - traj.value).clip(
-                        -config.clip_eps, config.clip_eps
-                    )
-                    value_losses = jnp.square(value - targets)
-                    value_losses_clipped = jnp.square(value_pred_clipped - targets)
-                    value_loss = 0.5 * _masked_mean(
-                        jnp.maximum(value_losses, value_losses_clipped), mask
-                    )
-
-                    # CALCULATE ACTOR LOSS
-                    log_ratio = log_prob - traj.log_prob
-                    ratio = jnp.exp(log_ratio)
-                    gae_mean = _masked_mean(gae, mask)
-                    gae_std = jnp.sqrt(_masked_mean(jnp.square(gae - gae_mean), mask))
-                    gae = (gae - gae_mean) / (gae_std + 1e-8)
-                    loss_actor1 = ratio * gae
-                    loss_actor2 = (
-                        jnp.clip(ratio, 1.0 - config.clip_eps, 1.0 + config.clip_eps) * gae
-                    )
-                    loss_actor = -_masked_mean(jnp.minimum(loss_actor1, loss_actor2), mask)
-                    entropy = _masked_mean(pi.entropy(), mask)
-
-                    total_loss = (
-                        loss_actor + config.vf_coef * value_loss - config.ent_coef * entropy
-                    )
-                    approx_kl = _masked_mean((ratio - 1.0) - log_ratio, mask)
-                    clip_frac = _masked_mean(jnp.abs(ratio - 1.0) > config.clip_eps, mask)
-                    return total_loss, (value_loss, loss_actor, entropy, approx_kl, clip_frac)
-
-                grad_fn = jax.value_and_grad(_loss_fn, has_aux=True)
-                (total_loss, aux), grads = grad_fn(train_state.params, traj, gae, targets)
-                train_state = train_state.apply_gradients(grads=grads)
-                return train_state, (total_loss, *aux)
-
             train_state, traj_batch, advantages, targets, rng = update_state
             rng, _rng = jax.random.split(rng)
-            permutation = jax.random.permutation(_rng, batch_size)
-            batch = (traj_batch, advantages, targets)
-            batch = jax.tree.map(lambda x: x.reshape((batch_size, *x.shape[2:])), batch)
-            shuffled_batch = jax.tree.map(lambda x: jnp.take(x, permutation, axis=0), batch)
-            minibatches = jax.tree.map(
-                lambda x: x.reshape((config.num_minibatches, minibatch_size, *x.shape[1:])),
-                shuffled_batch,
+            order = jax.vmap(jax.random.permutation, in_axes=(0, None))(
+                col.env_keys(_rng), env_samples
             )
+            batch = (traj_batch, advantages, targets)
+            minibatches = jax.tree.map(lambda x: _minibatches(x, order), batch)
             train_state, losses = jax.lax.scan(_update_minbatch, train_state, minibatches)
             return (train_state, traj_batch, advantages, targets, rng), losses
 
@@ -479,7 +501,7 @@ def make_train_fns(config: Config, algo=None) -> TrainFns:
         runner_state = runner_state._replace(train_state=update_state[0], rng=rng)
 
         # METRICS (scalars)
-        stats = jax.tree.map(jnp.sum, stats)
+        stats = col.psum(jax.tree.map(jnp.sum, stats))
         finished = jnp.maximum(stats["episodes"], 1)
         loss_names = ("total_loss", "value_loss", "actor_loss", "entropy", "approx_kl", "clip_frac")
         metrics = {

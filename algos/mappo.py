@@ -72,9 +72,9 @@ def _this_module():
     return sys.modules[__name__]
 
 
-def make_train_fns(config: Config) -> ippo.TrainFns:
+def make_train_fns(config: Config, num_devices: int = 1) -> ippo.TrainFns:
     """IPPO's `init`, `rollout` and `update_step` with the centralised critic."""
-    return ippo.make_train_fns(config, _this_module())
+    return ippo.make_train_fns(config, _this_module(), num_devices)
 
 
 def make_train(config: Config):

@@ -30,7 +30,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
-from algos import evaluation, ippo  # noqa: E402
+from algos import evaluation, ippo, parallel  # noqa: E402
 from algos.common import TRAFFIC_MODELS, EnvId  # noqa: E402
 from jaxhighway import behaviors, metrics  # noqa: E402
 
@@ -49,6 +49,9 @@ class Args(ippo.Config):
     num_envs: int = 256
     total_timesteps: int = 327_680
     """Env steps per trained ego."""
+    num_devices: int | None = None
+    """Devices the training envs and gradients are split over (None: all local ones, one
+    per CPU core or each GPU; 1: one multi-threaded device)."""
     run_dir: str | None = None
     """Output folder (default: runs/cross_evaluate_<env_id>__<seed>__<timestamp>)."""
     eval_episodes: int = 512
@@ -73,9 +76,12 @@ def stack(trees):
     return jax.tree.map(lambda *xs: jnp.stack(xs), *trees)
 
 
-def train_all(config: ippo.Config, env_params, randomize: bool) -> tuple[object, dict]:
-    """Train one ego per model in one vmapped run; (network params (models, ...), timings)."""
-    fns = ippo.make_train_fns(config)
+def train_all(
+    config: ippo.Config, env_params, randomize: bool, num_devices: int = 1
+) -> tuple[object, dict]:
+    """Train one ego per model in one vmapped run, its envs split over `num_devices`
+    devices; (network params (models, ...), timings)."""
+    fns = ippo.make_train_fns(config, num_devices=num_devices)
     num_updates = config.total_timesteps // (config.num_steps * config.num_envs)
     chunk = max(num_updates // 8, 1)
     num_chunks = num_updates // chunk
@@ -90,9 +96,10 @@ def train_all(config: ippo.Config, env_params, randomize: bool) -> tuple[object,
             for k, m in zip(keys, MODELS, strict=True)
         ]
     )
-    state = jax.block_until_ready(state)
-    run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.update_step, rs, None, chunk))
-    run_chunk = jax.jit(run_chunk, donate_argnums=0, compiler_options=jaxhighway.compiler_options())
+    mesh, fields = parallel.mesh(num_devices), ippo.RunnerState.ENV_FIELDS
+    state = jax.block_until_ready(parallel.place(state, fields, mesh))
+    run_chunk = parallel.chunk_runner(fns.update_step, state, fields, mesh, chunk,
+                                      jaxhighway.compiler_options())  # fmt: skip
     run_chunk = run_chunk.lower(state).compile()
     compile_s = time.perf_counter() - t0
     print(f"compiled in {compile_s:.1f} s; training {len(MODELS)} egos x {num_updates} updates")
@@ -110,7 +117,7 @@ def train_all(config: ippo.Config, env_params, randomize: bool) -> tuple[object,
     steps = num_chunks * chunk * config.num_steps * config.num_envs * len(MODELS)
     timing = {"compile_s": round(compile_s, 1), "train_s": round(train_s, 1),
               "env_steps": steps, "env_steps_per_s": round(steps / train_s)}  # fmt: skip
-    return state.train_state.params, timing
+    return jax.device_get(state.train_state.params), timing
 
 
 def cross_evaluate(config, env_params, network_params, episodes, seed, randomize) -> dict:
@@ -272,6 +279,7 @@ def heatmaps(path: Path, results: dict) -> None:
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
+    num_devices = parallel.use_devices(args.num_devices, args.num_envs)
     if args.traffic != "mixture":
         sys.exit("cross_evaluate.py: --traffic must stay 'mixture' (every model is a param)")
     fields = {f.name: getattr(args, f.name) for f in dataclasses.fields(ippo.Config)}
@@ -280,7 +288,8 @@ def main():
                                    f"{int(time.time())}")  # fmt: skip
     run_dir.mkdir(parents=True, exist_ok=True)
     _, env_params = ippo.make_env(config)
-    network_params, timing = train_all(config, env_params, args.randomize_behavior)
+    network_params, timing = train_all(config, env_params, args.randomize_behavior, num_devices)
+    timing["num_devices"] = num_devices
     t0 = time.perf_counter()
     results = cross_evaluate(config, env_params, network_params, args.eval_episodes,
                              args.eval_seed, args.randomize_behavior)  # fmt: skip

@@ -1,7 +1,7 @@
 """Train DQN on highway-fast-v0 (or IDQN on the multi-agent highway), then evaluate it.
 
 Default: one controlled vehicle on highway-fast-v0 (20 IDM vehicles, 3 lanes), 32 envs,
-Double DQN with a flashbax replay buffer, the whole loop in `jit`; a few minutes on a
+Double DQN with a per-env replay buffer, the whole loop in `jit`; a few minutes on a
 2-core CPU, compilation and evaluation included. `--multi-agent` trains IDQN (3 controlled
 vehicles among 10 IDM vehicles on highway-v0, one shared Q-network), the setup of
 train_ippo.py. Training runs in jitted chunks of iterations with one progress line per
@@ -24,8 +24,7 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import jaxhighway  # noqa: E402
-from algos import dqn, reporting  # noqa: E402
+from algos import dqn, parallel, reporting  # noqa: E402
 from algos.event_log import EventWriter  # noqa: E402
 
 
@@ -35,6 +34,10 @@ class Args(dqn.Config):
 
     run_dir: str | None = None
     """Output folder (default: runs/dqn_<env_id>__<seed>__<timestamp>)."""
+    num_devices: int | None = None
+    """Devices the envs, their replay and the gradients are split over (None: all local
+    ones, one per CPU core or each GPU; 1: one multi-threaded device). Same updates on
+    any count, up to float rounding."""
     num_chunks: int = 40
     """Jitted chunks of iterations (one progress line each); total iterations are rounded
     down to a multiple of it."""
@@ -50,6 +53,7 @@ class Args(dqn.Config):
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
+    num_devices = parallel.use_devices(args.num_devices, args.num_envs)
     iterations = max(args.total_timesteps // args.num_envs, 1)
     num_chunks = min(args.num_chunks, iterations)
     chunk = iterations // num_chunks
@@ -62,17 +66,16 @@ def main():
     agents = config.num_agents
     print(f"{config.resolved_env_id}, {agents} agent(s): {iterations} iterations x "
           f"{config.num_envs} envs x {config.num_seeds} seed(s), {config.gradient_steps} "
-          f"gradient step(s) of {config.batch_size} per iteration")  # fmt: skip
+          f"gradient step(s) of {config.batch_size} per iteration, on {num_devices} "
+          f"{jax.devices()[0].platform.upper()} device(s)")  # fmt: skip
 
     # COMPILE: init, and one chunk of `chunk` iterations (ahead of time, to time it).
-    fns = dqn.make_train_fns(config)
+    fns = dqn.make_train_fns(config, num_devices)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
     t0 = time.perf_counter()
-    runner_state = jax.block_until_ready(jax.jit(jax.vmap(fns.init))(keys))
-    run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.iteration, rs, None, chunk))
-    options = jaxhighway.compiler_options()
-    run_chunk = jax.jit(run_chunk, donate_argnums=0, compiler_options=options)
-    run_chunk = run_chunk.lower(runner_state).compile()
+    runner_state, run_chunk = parallel.compile_chunks(
+        fns.init, fns.iteration, keys, dqn.RunnerState.ENV_FIELDS, num_devices, chunk
+    )
     compile_time = time.perf_counter() - t0
     print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 
@@ -115,7 +118,7 @@ def main():
         events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
-    network_params = runner_state.train_state.params
+    network_params = jax.device_get(runner_state.train_state.params)
     history_arr = {k: np.asarray(v).T for k, v in history.items()}  # (num_seeds, chunks)
     env_steps = iterations * config.num_envs * config.num_seeds
     train = {
@@ -128,6 +131,7 @@ def main():
         "env_steps_per_s": round(env_steps / train_time, 1),
         "num_iterations": iterations,
         "num_seeds": config.num_seeds,
+        "num_devices": num_devices,
     }
     reporting.finish_run(
         run_dir, config, network_params, history_arr, train, args.eval_episodes, args.eval_seed,

@@ -21,8 +21,7 @@ import numpy as np
 import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-import jaxhighway  # noqa: E402
-from algos import ippo, reporting  # noqa: E402
+from algos import ippo, parallel, reporting  # noqa: E402
 from algos.event_log import EventWriter  # noqa: E402
 
 
@@ -32,6 +31,10 @@ class ScriptArgs:
 
     run_dir: str | None = None
     """Output folder (default: runs/<algo>_<env_id>__<seed>__<timestamp>)."""
+    num_devices: int | None = None
+    """Devices the envs and gradients are split over (None: all local ones, one per CPU
+    core or each GPU; 1: one multi-threaded device). Same updates on any count, up to
+    float rounding."""
     updates_per_chunk: int = 6
     """PPO updates per jitted chunk (one progress line per chunk); total updates are
     rounded down to a multiple of it."""
@@ -64,6 +67,7 @@ def run(args, algo) -> None:
     """Train `algo` (`algos.ippo` or `algos.mappo`) with `args` (its Config's fields and
     `ScriptArgs`') in jitted chunks, then save, evaluate and plot."""
     t_start = time.perf_counter()
+    num_devices = parallel.use_devices(args.num_devices, args.num_envs)
     steps_per_update = args.num_envs * args.num_steps
     num_updates = max(args.total_timesteps // steps_per_update, 1)
     chunk = min(args.updates_per_chunk, num_updates)
@@ -74,17 +78,16 @@ def run(args, algo) -> None:
     default_dir = f"runs/{algo.NAME}_{args.env_id}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.run_dir or default_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    print(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)")
+    print(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)"
+          f" on {num_devices} {jax.devices()[0].platform.upper()} device(s)")  # fmt: skip
 
     # COMPILE: init, and one chunk of `chunk` updates (ahead of time, to time it).
-    fns = algo.make_train_fns(config)
+    fns = algo.make_train_fns(config, num_devices=num_devices)
     keys = jax.random.split(jax.random.key(config.seed), config.num_seeds)
     t0 = time.perf_counter()
-    runner_state = jax.block_until_ready(jax.jit(jax.vmap(fns.init))(keys))
-    run_chunk = jax.vmap(lambda rs: jax.lax.scan(fns.update_step, rs, None, chunk))
-    options = jaxhighway.compiler_options()
-    run_chunk = jax.jit(run_chunk, donate_argnums=0, compiler_options=options)
-    run_chunk = run_chunk.lower(runner_state).compile()
+    runner_state, run_chunk = parallel.compile_chunks(
+        fns.init, fns.update_step, keys, ippo.RunnerState.ENV_FIELDS, num_devices, chunk
+    )
     compile_time = time.perf_counter() - t0
     print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 
@@ -123,7 +126,7 @@ def run(args, algo) -> None:
         events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
-    network_params = runner_state.train_state.params
+    network_params = jax.device_get(runner_state.train_state.params)
     env_steps = num_updates * steps_per_update * config.num_seeds
     train = {
         "env_steps": env_steps,
@@ -134,6 +137,7 @@ def run(args, algo) -> None:
         "env_steps_per_s": round(env_steps / train_time, 1),
         "num_updates": num_updates,
         "num_seeds": config.num_seeds,
+        "num_devices": num_devices,
     }
     reporting.finish_run(
         run_dir, config, network_params, history, train, args.eval_episodes, args.eval_seed,

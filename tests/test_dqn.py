@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from algos import dqn, evaluation
+from algos import dqn, evaluation, replay
 from algos.event_log import read_scalars
 
 REPO = Path(__file__).resolve().parents[1]
@@ -68,8 +68,7 @@ def test_train_different_seeds_differ(tiny_train):
     for p in jax.tree.leaves(rs.train_state.params):
         assert not np.allclose(p[0], p[1])
     assert not np.allclose(rs.env_state.vehicles.position[0], rs.env_state.vehicles.position[1])
-    stored = rs.buffer_state.experience
-    assert not np.array_equal(stored.action[0], stored.action[1])
+    assert not np.array_equal(rs.replay.action[0], rs.replay.action[1])
 
 
 def test_target_network_updates_every_interval(tiny_train):
@@ -111,7 +110,7 @@ def test_truncated_transition_stores_the_pre_reset_next_obs():
     before, after = _iterate_once(
         config, lambda s: s.replace(time=jnp.full_like(s.time, float(env_params.duration) - 1))
     )
-    stored = jax.tree.map(lambda x: x[0, :6], after.buffer_state.experience)
+    stored = replay.step_items(after.replay, 0)
     actions = stored.action.reshape(2, 3)
     expected_next, *_ = jax.vmap(env.step_env, in_axes=(0, 0, 0, None))(
         jax.random.split(jax.random.key(0), 2), before.env_state, actions, env_params
@@ -143,18 +142,19 @@ def test_crashed_agent_is_terminal_then_masked():
         return s.replace(vehicles=s.vehicles.replace(crashed=crashed))
 
     _, after = _iterate_once(config, crash)
-    stored = jax.tree.map(lambda x: x[0, :6], after.buffer_state.experience)
+    stored = replay.step_items(after.replay, 0)
     assert bool(stored.terminated[1]) and bool(stored.valid[1])
     assert not bool(after.alive[0, 1]) and bool(after.alive[0, 0])
     fns = dqn.make_train_fns(config)
     after2, _ = jax.jit(fns.iteration)(after)
-    stored2 = jax.tree.map(lambda x: x[0, 6:12], after2.buffer_state.experience)
+    stored2 = replay.step_items(after2.replay, 1)
     np.testing.assert_array_equal(stored2.valid, [True, False, True, True, True, True])
 
 
 def test_bad_config_raises_value_error_naming_the_key():
     for field, value in [("num_envs", 0), ("tau", 0.0), ("gamma", 1.5), ("batch_size", 0),
-                         ("exploration_final_eps", -0.1), ("buffer_size", 4)]:  # fmt: skip
+                         ("exploration_final_eps", -0.1), ("buffer_size", 4),
+                         ("batch_size", 3)]:  # fmt: skip  (3: not a multiple of num_envs=2)
         with pytest.raises(ValueError, match=field):
             dqn.make_train_fns(dataclasses.replace(TINY, **{field: value}))
     with pytest.raises(ValueError, match="learning_starts"):

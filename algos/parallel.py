@@ -1,0 +1,187 @@
+"""Data-parallel training: the envs of every seed split over local devices, gradients
+summed across them.
+
+The learners' `make_train_fns(config, num_devices=D)` build functions that work on one
+device's share of the envs (`num_envs / D`, contiguous in the global env order) and reduce
+with collectives over the mesh axis `AXIS`; `Collectives` holds those reductions, which
+are plain identities when D = 1, so the single-device functions need no mesh. Everything
+random is drawn per *global* env index (one key per env from the same split on every
+device), minibatches are stratified per env, and losses are global sums over global
+counts, so a run gives the same updates on any device count up to float rounding.
+
+On CPU the devices are `jaxhighway.cpu.use_cpu_cores()`'s single-threaded host devices,
+one per core; on GPU, the local GPUs.
+"""
+
+from collections.abc import Callable, Sequence
+from typing import Any, NamedTuple
+
+import jax
+from jax.sharding import NamedSharding, PartitionSpec
+
+import jaxhighway.cpu
+
+AXIS = jaxhighway.cpu.ENV_AXIS
+
+
+class Collectives(NamedTuple):
+    """Cross-device reductions for a batch of `num_envs` envs split over `num_devices`."""
+
+    num_envs: int
+    num_devices: int
+
+    @property
+    def local_envs(self) -> int:
+        """Envs on each device."""
+        return self.num_envs // self.num_devices
+
+    def psum(self, x: Any) -> Any:
+        """Sum of `x` (a pytree) over the devices."""
+        return x if self.num_devices == 1 else jax.lax.psum(x, AXIS)
+
+    def local(self, x: jax.Array) -> jax.Array:
+        """This device's rows of a (num_envs, ...) array -> (local_envs, ...)."""
+        if self.num_devices == 1:
+            return x
+        start = jax.lax.axis_index(AXIS) * self.local_envs
+        return jax.lax.dynamic_slice_in_dim(x, start, self.local_envs)
+
+    def env_keys(self, key: jax.Array) -> jax.Array:
+        """One key per env of this device, (local_envs,): rows of `split(key, num_envs)`,
+        so env e draws the same numbers on any device count."""
+        return self.local(jax.random.split(key, self.num_envs))
+
+
+def check_devices(num_envs: int, num_devices: int) -> None:
+    """ValueError unless `num_devices` is in 1..len(jax.devices()) and divides
+    `num_envs` (before anything is compiled)."""
+    available = jax.devices()
+    if not 1 <= num_devices <= len(available):
+        kind = available[0].platform.upper()
+        raise ValueError(
+            f"num_devices={num_devices}: this process has {len(available)} {kind} "
+            f"device(s), allowed 1..{len(available)} (on CPU, jaxhighway.cpu.use_cpu_cores "
+            "makes one per core before JAX starts)"
+        )
+    if num_envs % num_devices:
+        raise ValueError(
+            f"num_envs={num_envs} is not divisible by num_devices={num_devices}: each "
+            "device steps an equal share of the envs"
+        )
+
+
+def mesh(num_devices: int) -> jax.sharding.Mesh:
+    """1-D mesh over the first `num_devices` of `jax.devices()`, axis `AXIS`."""
+    return jaxhighway.cpu.env_mesh(jax.devices()[:num_devices])
+
+
+def specs(tree: Any, env_fields: Sequence[str], seed_axes: int = 1) -> Any:
+    """PartitionSpecs of a learner's runner state (a NamedTuple): the leaves of
+    `env_fields` split along their env axis (after `seed_axes` leading seed axes), every
+    other leaf replicated."""
+    split = PartitionSpec(*([None] * seed_axes), AXIS)
+
+    def spec(name, value):
+        leaf = split if name in env_fields else PartitionSpec()
+        return jax.tree.map(lambda _: leaf, value)
+
+    return type(tree)(*(spec(n, v) for n, v in zip(tree._fields, tree, strict=True)))
+
+
+def shardings(spec_tree: Any, device_mesh: jax.sharding.Mesh) -> Any:
+    """NamedShardings of a PartitionSpec tree on `device_mesh`."""
+    return jax.tree.map(
+        lambda s: NamedSharding(device_mesh, s),
+        spec_tree,
+        is_leaf=lambda x: isinstance(x, PartitionSpec),
+    )
+
+
+def shard(fn: Callable, device_mesh: jax.sharding.Mesh, in_specs: Any, out_specs: Any) -> Callable:
+    """`fn` (written for one device's share, with `Collectives`) over the whole batch.
+
+    `check_vma=False`: the env's loops carry values that vary per device beside ones
+    that do not, and each device runs its own loops (no cross-device predicate).
+    """
+    if device_mesh.size == 1:
+        return fn
+    return jax.shard_map(
+        fn, mesh=device_mesh, in_specs=in_specs, out_specs=out_specs, check_vma=False
+    )
+
+
+def place(tree: Any, env_fields: Sequence[str], device_mesh: jax.sharding.Mesh) -> Any:
+    """A runner state (leading seed axis) laid out over `device_mesh` (`specs`); as it
+    is on one device."""
+    if device_mesh.size == 1:
+        return tree
+    return jax.device_put(tree, shardings(specs(tree, env_fields), device_mesh))
+
+
+def chunk_runner(
+    update_step: Callable,
+    runner_state: Any,
+    env_fields: Sequence[str],
+    device_mesh: jax.sharding.Mesh,
+    updates: int,
+    compiler_options: dict | None = None,
+) -> Callable:
+    """Jitted `runner_state -> (runner_state, metrics)`: `updates` scanned calls of
+    `update_step` (one device's share, `Collectives`) for every seed, over the devices
+    of `device_mesh`; the state is donated. Metrics are replicated: (num_seeds, updates).
+    `runner_state`: an example (e.g. from `jax.eval_shape`) for the layout."""
+    body = jax.vmap(lambda rs: jax.lax.scan(update_step, rs, None, updates))
+    spec = specs(runner_state, env_fields)
+    body = shard(body, device_mesh, (spec,), (spec, PartitionSpec()))
+    return jax.jit(body, donate_argnums=0, compiler_options=compiler_options)
+
+
+def use_devices(num_devices: int | None, num_envs: int) -> int:
+    """Pick the devices to train on, before JAX starts: on CPU `num_devices` single-
+    threaded host devices (`jaxhighway.cpu.use_cpu_cores`; None: one per core), on GPU the
+    first `num_devices` GPUs (None: all). With None the count is lowered to the largest
+    that divides `num_envs`; an explicit count must divide it.
+
+    Returns:
+        The device count.
+
+    Raises:
+        ValueError: `num_devices` < 1, more than the process has, or not dividing
+            `num_envs` (before anything is compiled).
+    """
+    from jax._src import xla_bridge
+
+    if num_devices is not None and num_devices < 1:
+        raise ValueError(f"num_devices must be >= 1, got {num_devices}")
+    if not xla_bridge.backends_are_initialized():
+        jaxhighway.cpu.use_cpu_cores(num_devices)
+    n = len(jax.devices()) if num_devices is None else num_devices
+    if num_devices is None:
+        while num_envs % n:
+            n -= 1
+    check_devices(num_envs, n)
+    return n
+
+
+def compile_chunks(
+    init: Callable,
+    update_step: Callable,
+    keys: jax.Array,
+    env_fields: Sequence[str],
+    num_devices: int,
+    updates: int,
+) -> tuple[Any, Callable]:
+    """The training scripts' start: `vmap(init)(keys)` laid out over the first
+    `num_devices` devices, and `chunk_runner(update_step, ..., updates)` compiled for it
+    (ahead of time, so its compile time can be reported apart).
+
+    Returns:
+        (runner_state, run_chunk), `run_chunk(runner_state) -> (runner_state, metrics)`.
+    """
+    device_mesh = mesh(num_devices)
+    runner_state = place(jax.jit(jax.vmap(init))(keys), env_fields, device_mesh)
+    run_chunk = chunk_runner(
+        update_step, runner_state, env_fields, device_mesh, updates,
+        jaxhighway.compiler_options(),
+    )  # fmt: skip
+    return jax.block_until_ready(runner_state), run_chunk.lower(runner_state).compile()
