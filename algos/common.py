@@ -3,6 +3,9 @@
 import dataclasses
 from typing import Any, Literal
 
+import jax
+import jax.numpy as jnp
+
 import jaxhighway
 from jaxhighway.behaviors import CLASS_NAMES, CLASS_PATHS, class_id
 
@@ -87,3 +90,36 @@ def vehicles_count(config: Any) -> int | None:
 def make_env(config: Any) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
     """`jaxhighway.make` for an algorithm config."""
     return jaxhighway.make(config.resolved_env_id, config=env_config(config))
+
+
+def episode_sums(
+    done: jax.Array,
+    ep_return: jax.Array,
+    ep_crashed: jax.Array,
+    ep_length: jax.Array,
+    valid: jax.Array,
+    speed: jax.Array,
+) -> dict[str, jax.Array]:
+    """The training statistics of one batched env step, as sums over its envs and agents.
+
+    Args:
+        done: (num_envs,) the episode ended at this step.
+        ep_return, ep_crashed: (num_envs, num_agents) per-agent return and crash so far,
+            this step included.
+        ep_length: (num_envs,) episode length so far [steps], this step included.
+        valid: (num_envs, num_agents) the agent had not terminated before this step.
+        speed: (num_envs, num_agents) [m/s].
+
+    Returns:
+        Scalars: finished "episodes", and their "return_sum", "crash_sum" (agent-episodes
+        with a crash) and "length_sum"; "speed_sum" and "valid_sum" over valid agents.
+    """
+    done_a = jnp.broadcast_to(done[:, None], valid.shape)
+    return {
+        "episodes": jnp.sum(done),
+        "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
+        "crash_sum": jnp.sum(done_a & ep_crashed),
+        "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
+        "speed_sum": jnp.sum(jnp.where(valid, speed, 0.0)),
+        "valid_sum": jnp.sum(valid),
+    }

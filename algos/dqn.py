@@ -42,7 +42,7 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos import replay
-from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
 from algos.parallel import Collectives
 from jaxhighway.config import resolve_config
 
@@ -349,8 +349,8 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
         (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
             train_state.params, train_state.target_params, batch, count
         )
-        loss, q_mean = col.psum((loss, q_mean))
-        train_state = train_state.apply_gradients(grads=col.psum(grads))
+        grads, loss, q_mean = col.psum((grads, loss, q_mean))
+        train_state = train_state.apply_gradients(grads=grads)
         steps = train_state.gradient_steps + 1
         update_target = steps % config.target_update_interval == 0
         target_params = jax.tree.map(
@@ -414,16 +414,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
         done_a = jnp.broadcast_to(done[:, None], valid.shape)
         stats = {
             "env_steps": rs.env_steps + num_envs,
-            **col.psum(
-                {
-                    "episodes": jnp.sum(done),
-                    "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
-                    "crash_sum": jnp.sum(done_a & ep_crashed),
-                    "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
-                    "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
-                    "valid_sum": jnp.sum(valid),
-                }
-            ),
+            **col.psum(episode_sums(done, ep_return, ep_crashed, ep_length, valid, info["speed"])),
             "loss": loss,
             "q_mean": q_mean,
             "epsilon": epsilon,

@@ -42,7 +42,7 @@ from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 
 import jaxhighway
-from algos.common import EnvId, RunConfig, env_config, make_env  # noqa: F401  (the algorithm API)
+from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
 from algos.parallel import Collectives
 
 NAME = "ippo"
@@ -384,14 +384,7 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
         ep_crashed = rs.ep_crashed | (info["crashed"] & valid)
         ep_length = rs.ep_length + 1
         done_a = jnp.broadcast_to(done[:, None], valid.shape)
-        stats = {
-            "episodes": jnp.sum(done),
-            "return_sum": jnp.sum(jnp.where(done_a, ep_return, 0.0)),
-            "crash_sum": jnp.sum(done_a & ep_crashed),
-            "length_sum": jnp.sum(jnp.where(done, ep_length, 0)),
-            "speed_sum": jnp.sum(jnp.where(valid, info["speed"], 0.0)),
-            "valid_sum": jnp.sum(valid),
-        }
+        stats = episode_sums(done, ep_return, ep_crashed, ep_length, valid, info["speed"])
         runner_state = RunnerState(
             train_state=rs.train_state,
             env_state=env_state,
@@ -464,14 +457,15 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
             traj, gae, targets = batch_info
             # Global count and advantage normalisation (they do not depend on params).
             mask = traj.valid.astype(gae.dtype)
-            count = jnp.maximum(col.psum(jnp.sum(mask)), 1.0)
-            gae_mean = col.psum(jnp.sum(gae * mask)) / count
+            count, gae_sum = col.psum((jnp.sum(mask), jnp.sum(gae * mask)))
+            count = jnp.maximum(count, 1.0)
+            gae_mean = gae_sum / count
             gae_std = jnp.sqrt(col.psum(jnp.sum(jnp.square(gae - gae_mean) * mask)) / count)
             gae = (gae - gae_mean) / (gae_std + 1e-8)
             grad_fn = jax.value_and_grad(_loss_fn, has_aux=True)
             losses, grads = grad_fn(train_state.params, traj, gae, targets, count)
-            train_state = train_state.apply_gradients(grads=col.psum(grads))
-            total_loss, aux = col.psum(losses)
+            grads, (total_loss, aux) = col.psum((grads, losses))
+            train_state = train_state.apply_gradients(grads=grads)
             return train_state, (total_loss, *aux)
 
         def _minibatches(x, order):

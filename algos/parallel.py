@@ -9,7 +9,7 @@ random is drawn per *global* env index (one key per env from the same split on e
 device), minibatches are stratified per env, and losses are global sums over global
 counts, so a run gives the same updates on any device count up to float rounding.
 
-On CPU the devices are `jaxhighway.cpu.use_cpu_cores()`'s single-threaded host devices,
+On CPU the devices are `jaxhighway.cpu.use_cpu_cores()`'s host devices,
 one per core; on GPU, the local GPUs.
 """
 
@@ -17,6 +17,8 @@ from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 from jax.sharding import NamedSharding, PartitionSpec
 
 import jaxhighway.cpu
@@ -36,8 +38,20 @@ class Collectives(NamedTuple):
         return self.num_envs // self.num_devices
 
     def psum(self, x: Any) -> Any:
-        """Sum of `x` (a pytree) over the devices."""
-        return x if self.num_devices == 1 else jax.lax.psum(x, AXIS)
+        """Sum of `x` (a pytree) over the devices, as one all-reduce per dtype (each is
+        a synchronisation, and across processes a message)."""
+        if self.num_devices == 1:
+            return x
+        leaves, treedef = jax.tree.flatten(x)
+        out = list(leaves)
+        for dtype in dict.fromkeys(leaf.dtype for leaf in leaves):  # the same order everywhere
+            idx = [i for i, leaf in enumerate(leaves) if leaf.dtype == dtype]
+            flat = jax.lax.psum(jnp.concatenate([leaves[i].reshape(-1) for i in idx]), AXIS)
+            for i, piece in zip(
+                idx, jnp.split(flat, np.cumsum([leaves[i].size for i in idx])[:-1]), strict=True
+            ):
+                out[i] = piece.reshape(leaves[i].shape)
+        return jax.tree.unflatten(treedef, out)
 
     def local(self, x: jax.Array) -> jax.Array:
         """This device's rows of a (num_envs, ...) array -> (local_envs, ...)."""
@@ -179,7 +193,15 @@ def compile_chunks(
         (runner_state, run_chunk), `run_chunk(runner_state) -> (runner_state, metrics)`.
     """
     device_mesh = mesh(num_devices)
-    runner_state = place(jax.jit(jax.vmap(init))(keys), env_fields, device_mesh)
+    key_data = np.asarray(jax.random.key_data(keys))  # the same host value in every process
+
+    def init_all(data):
+        return jax.vmap(init)(jax.random.wrap_key_data(data))
+
+    layout = None
+    if device_mesh.size > 1:  # made in place, also across processes (jax.distributed)
+        layout = shardings(specs(jax.eval_shape(init_all, key_data), env_fields), device_mesh)
+    runner_state = jax.jit(init_all, out_shardings=layout)(key_data)
     run_chunk = chunk_runner(
         update_step, runner_state, env_fields, device_mesh, updates,
         jaxhighway.compiler_options(),

@@ -93,7 +93,7 @@ def _layout(report: dict[str, Any]) -> str:
             f"path, `bench/accelerator.py`); XLA's default compiler options"
         )
     return (
-        f"split across {args['cpu_devices']} single-threaded CPU device(s) with `shard_map` "
+        f"split across {args['cpu_devices']} CPU host device(s) with `shard_map` "
         f"where num_envs divides, each in sequential chunks of {args['chunk_envs']} envs "
         f"(`jaxhighway.cpu`; XLA_FLAGS `{hw['xla_flags']}`); jit compiler options "
         f"`{hw.get('compiler_options')}` (`jaxhighway.compiler_options()`)"

@@ -2,12 +2,15 @@
 across them with `jax.shard_map`.
 
 On XLA:CPU one device runs each of the simulator's many small per-frame kernels split
-over the cores, and the splitting and joining cost about as much as the cores gain (about
-1.7 of 2 cores busy). With one single-threaded host device per core, each core steps its
-own share of the envs with no synchronisation until the end: highway-v0 at 1024 envs on
-2 cores ran ~2x as fast (about 5.3k -> 10.3k env-steps/s in alternating runs; with
-`chunked` as well, `bench/env_throughput.py` measured 4,376 on one device and 10,753 on
-two).
+over the cores, and the splitting and joining cost about as much as the cores gain. With
+one host device per core, each device steps its own share of the envs with no
+synchronisation until the end: highway-v0 at 1024 envs on 2 cores ran ~2x as fast (about
+5.3k -> 10.3k env-steps/s in alternating runs; with `chunked` as well,
+`bench/env_throughput.py` measured 4,376 on one device and 10,753 on two). In jax 0.10.2
+the devices share XLA's process-wide pool of one thread per core (the flag below no longer
+keeps a device to one thread), so the gain is the pool's better filling, not one core
+per device: IPPO training, whose matrix products already use both threads on one device,
+gained 1.37x (docs/training.md).
 
     import jaxhighway.cpu
     jaxhighway.cpu.use_cpu_cores()        # before anything touches a JAX array
@@ -39,12 +42,12 @@ def usable_cores() -> int:
 
 
 def use_cpu_cores(num_devices: int | None = None) -> int:
-    """Expose `num_devices` single-threaded XLA host devices (default: one per core).
+    """Expose `num_devices` XLA host devices (default: one per core).
 
     Sets `XLA_FLAGS` (`--xla_force_host_platform_device_count`,
     `--xla_cpu_multi_thread_eigen=false`), which XLA reads once, when its CPU backend
-    starts. Single-device code then runs on one core: use it with code that splits its
-    batch over `jax.devices()` (see `env_mesh`). With `num_devices=1` nothing changes.
+    starts. Use it with code that splits its batch over `jax.devices()` (see `env_mesh`).
+    With `num_devices=1` nothing changes.
 
     Returns:
         The number of devices.

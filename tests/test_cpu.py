@@ -1,4 +1,4 @@
-"""`jaxhighway.cpu`: splitting an env batch across single-threaded CPU devices.
+"""`jaxhighway.cpu`: splitting an env batch across CPU host devices.
 
 The device count is fixed when XLA's CPU backend starts, so the split runs in a fresh
 subprocess.
