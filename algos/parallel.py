@@ -13,6 +13,8 @@ On CPU the devices are `jaxhighway.cpu.use_cpu_cores()`'s host devices,
 one per core; on GPU, the local GPUs.
 """
 
+import dataclasses
+import os
 from collections.abc import Callable, Sequence
 from typing import Any, NamedTuple
 
@@ -150,31 +152,127 @@ def chunk_runner(
     return jax.jit(body, donate_argnums=0, compiler_options=compiler_options)
 
 
-def use_devices(num_devices: int | None, num_envs: int) -> int:
-    """Pick the devices to train on, before JAX starts: on CPU `num_devices` single-
-    threaded host devices (`jaxhighway.cpu.use_cpu_cores`; None: one per core), on GPU the
-    first `num_devices` GPUs (None: all). With None the count is lowered to the largest
-    that divides `num_envs`; an explicit count must divide it.
+def use_devices(num_devices: int | None, num_envs: int, num_processes: int = 1) -> int:
+    """Pick the devices to train on, before JAX starts: on CPU `num_devices` host devices
+    (`jaxhighway.cpu.use_cpu_cores`; None: one per core), on GPU the first `num_devices`
+    GPUs (None: all); under jax.distributed (`num_processes` > 1) the count is over all
+    processes, an equal share on each. With None the count is lowered to the largest that
+    divides `num_envs` (in one process); an explicit count must divide it.
 
     Returns:
         The device count.
 
     Raises:
-        ValueError: `num_devices` < 1, more than the process has, or not dividing
-            `num_envs` (before anything is compiled).
+        ValueError: `num_devices` < 1, more than the process has, not dividing `num_envs`,
+            or not shared equally by the processes (before anything is compiled).
     """
     from jax._src import xla_bridge
 
     if num_devices is not None and num_devices < 1:
         raise ValueError(f"num_devices must be >= 1, got {num_devices}")
+    if num_devices is not None and num_devices % num_processes:
+        raise ValueError(
+            f"num_devices={num_devices} is not divisible by num_processes={num_processes}"
+        )
     if not xla_bridge.backends_are_initialized():
-        jaxhighway.cpu.use_cpu_cores(num_devices)
+        local = None if num_devices is None else num_devices // num_processes
+        jaxhighway.cpu.use_cpu_cores(local)
     n = len(jax.devices()) if num_devices is None else num_devices
-    if num_devices is None:
+    if num_devices is None and num_processes == 1:
         while num_envs % n:
             n -= 1
     check_devices(num_envs, n)
+    if num_processes > 1 and n != len(jax.devices()):
+        raise ValueError(
+            f"num_devices={n}: a jax.distributed run uses every device of its processes "
+            f"({len(jax.devices())})"
+        )
     return n
+
+
+@dataclasses.dataclass(frozen=True)
+class DeviceArgs:
+    """A training script's devices and, under jax.distributed, its processes."""
+
+    num_devices: int | None = None
+    """Devices the envs and gradients are split over, in all processes (None: every one,
+    one per CPU core or each GPU; 1: one multi-threaded device). Same updates on any
+    count, up to float rounding."""
+    num_processes: int | None = None
+    """Processes of a jax.distributed run, e.g. one per host (None: $JAX_NUM_PROCESSES,
+    or 1). Every process runs the same command with its own --process-id; process 0
+    writes the run directory and evaluates."""
+    process_id: int | None = None
+    """This process's index in 0..num_processes-1 (None: $JAX_PROCESS_ID, or 0)."""
+    coordinator_address: str | None = None
+    """host:port where process 0 listens (None: $JAX_COORDINATOR_ADDRESS)."""
+    coordinator_timeout: int = 120
+    """Seconds to wait for every process to join before failing."""
+
+
+def start(args: DeviceArgs, num_envs: int) -> int:
+    """Join the jax.distributed run that `args` describes (if any), then `use_devices`;
+    before JAX starts. Flags left None are read from JAX_NUM_PROCESSES, JAX_PROCESS_ID
+    and JAX_COORDINATOR_ADDRESS. On CPU the processes all-reduce with gloo.
+
+    Returns:
+        The device count, over all processes.
+
+    Raises:
+        ValueError: a process count < 1, a process id out of range, a coordinator address
+            that is not host:port, or a bad device count (`use_devices`), before anything
+            is compiled.
+    """
+    env = os.environ
+    num_processes = _flag(args.num_processes, "JAX_NUM_PROCESSES", 1, "num_processes")
+    if num_processes < 1:
+        raise ValueError(f"num_processes must be >= 1, got {num_processes}")
+    if num_processes > 1:
+        process_id = _flag(args.process_id, "JAX_PROCESS_ID", 0, "process_id")
+        if not 0 <= process_id < num_processes:
+            raise ValueError(
+                f"process_id={process_id}: allowed 0..{num_processes - 1} (num_processes="
+                f"{num_processes})"
+            )
+        address = args.coordinator_address or env.get("JAX_COORDINATOR_ADDRESS")
+        host, _, port = (address or "").rpartition(":")
+        if not host or not port.isdigit():
+            raise ValueError(
+                f"coordinator_address={address!r}: a jax.distributed run needs process 0's "
+                "host:port (--coordinator-address or JAX_COORDINATOR_ADDRESS)"
+            )
+        if args.num_devices is not None and args.num_devices % num_processes:
+            raise ValueError(
+                f"num_devices={args.num_devices} is not divisible by num_processes="
+                f"{num_processes}: each process holds an equal share"
+            )
+        jax.config.update("jax_cpu_collectives_implementation", "gloo")
+        jax.distributed.initialize(
+            address, num_processes, process_id, initialization_timeout=args.coordinator_timeout
+        )
+    return use_devices(args.num_devices, num_envs, num_processes)
+
+
+def _flag(value: int | None, variable: str, default: int, name: str) -> int:
+    if value is not None:
+        return value
+    text = os.environ.get(variable, str(default))
+    try:
+        return int(text)
+    except ValueError:
+        raise ValueError(f"{name}: ${variable}={text!r} is not an integer") from None
+
+
+def host(tree: Any) -> Any:
+    """NumPy copies of a pytree of replicated arrays (metrics, network parameters), also
+    when they span processes (each process reads its own copy)."""
+
+    def get(x):
+        if isinstance(x, jax.Array) and not x.is_fully_addressable:
+            return np.asarray(x.addressable_data(0))
+        return np.asarray(x)
+
+    return jax.tree.map(get, tree)
 
 
 def compile_chunks(

@@ -15,6 +15,7 @@ summary.json (train timings, greedy eval and random/idle baselines on the same e
 
 import csv
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -29,15 +30,11 @@ from algos.event_log import EventWriter  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
-class Args(dqn.Config):
+class Args(dqn.Config, parallel.DeviceArgs):
     """Train DQN / IDQN on highway, then evaluate greedy vs random/idle baselines."""
 
     run_dir: str | None = None
     """Output folder (default: runs/dqn_<env_id>__<seed>__<timestamp>)."""
-    num_devices: int | None = None
-    """Devices the envs, their replay and the gradients are split over (None: all local
-    ones, one per CPU core or each GPU; 1: one multi-threaded device). Same updates on
-    any count, up to float rounding."""
     num_chunks: int = 40
     """Jitted chunks of iterations (one progress line each); total iterations are rounded
     down to a multiple of it."""
@@ -53,7 +50,9 @@ class Args(dqn.Config):
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
-    num_devices = parallel.use_devices(args.num_devices, args.num_envs)
+    num_devices = parallel.start(args, args.num_envs)
+    main = jax.process_index() == 0  # writes the run directory and evaluates
+    say = print if main else lambda *a, **k: None
     iterations = max(args.total_timesteps // args.num_envs, 1)
     num_chunks = min(args.num_chunks, iterations)
     chunk = iterations // num_chunks
@@ -62,12 +61,14 @@ def main():
     config = dqn.Config(**{**fields, "total_timesteps": iterations * args.num_envs})
     name = f"dqn_{config.resolved_env_id}{'_ma' if config.multi_agent else ''}"
     run_dir = Path(args.run_dir or f"runs/{name}__{args.seed}__{int(time.time())}")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
     agents = config.num_agents
-    print(f"{config.resolved_env_id}, {agents} agent(s): {iterations} iterations x "
+    say(f"{config.resolved_env_id}, {agents} agent(s): {iterations} iterations x "
           f"{config.num_envs} envs x {config.num_seeds} seed(s), {config.gradient_steps} "
           f"gradient step(s) of {config.batch_size} per iteration, on {num_devices} "
-          f"{jax.devices()[0].platform.upper()} device(s)")  # fmt: skip
+          f"{jax.devices()[0].platform.upper()} device(s), {jax.process_count()} "
+          "process(es)")  # fmt: skip
 
     # COMPILE: init, and one chunk of `chunk` iterations (ahead of time, to time it).
     fns = dqn.make_train_fns(config, num_devices)
@@ -77,19 +78,19 @@ def main():
         fns.init, fns.iteration, keys, dqn.RunnerState.ENV_FIELDS, num_devices, chunk
     )
     compile_time = time.perf_counter() - t0
-    print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
+    say(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 
     # TRAIN: jitted chunks; log between them.
     history: dict[str, list] = {}
     t_train = time.perf_counter()
-    events = EventWriter(run_dir / "tensorboard") if args.tensorboard else None
-    with open(run_dir / "progress.csv", "w", newline="") as f:
+    events = EventWriter(run_dir / "tensorboard") if args.tensorboard and main else None
+    with open(run_dir / "progress.csv" if main else os.devnull, "w", newline="") as f:
         writer = None
         for c in range(num_chunks):
             t0 = time.perf_counter()
             runner_state, stats = jax.block_until_ready(run_chunk(runner_state))
             sps = chunk * config.num_envs * config.num_seeds / (time.perf_counter() - t0)
-            stats = jax.device_get(stats)  # (num_seeds, chunk) each
+            stats = parallel.host(stats)  # (num_seeds, chunk) each
             per_seed = [
                 dqn.summarize(jax.tree.map(lambda x, s=s: x[s], stats), agents)
                 for s in range(config.num_seeds)
@@ -108,7 +109,7 @@ def main():
             for k in per_seed[0]:
                 history.setdefault(k, []).append([row[k] for row in per_seed])
             cs = dqn.summarize(stats, agents)
-            print(f"[{c + 1:>3}/{num_chunks}] env steps {cs['env_steps']:>9,d} | {sps:>6,.0f} "
+            say(f"[{c + 1:>3}/{num_chunks}] env steps {cs['env_steps']:>9,d} | {sps:>6,.0f} "
                   f"env-steps/s | return {cs['episode_return']:6.2f} | crash "
                   f"{cs['crash_rate']:6.1%} | speed {cs['speed']:5.2f} | eps "
                   f"{cs['epsilon']:.2f} | loss {cs['loss']:.4f} "
@@ -118,13 +119,15 @@ def main():
         events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
-    network_params = jax.device_get(runner_state.train_state.params)
+    network_params = parallel.host(runner_state.train_state.params)
+    if not main:
+        return
     history_arr = {k: np.asarray(v).T for k, v in history.items()}  # (num_seeds, chunks)
     env_steps = iterations * config.num_envs * config.num_seeds
     train = {
         "env_steps": env_steps,
         "agent_steps": env_steps * agents,
-        "gradient_steps": int(np.asarray(runner_state.train_state.gradient_steps).sum()),
+        "gradient_steps": int(parallel.host(runner_state.train_state.gradient_steps).sum()),
         "wall_time_s": round(train_time + compile_time, 2),
         "compile_time_s": round(compile_time, 2),
         "train_loop_s": round(train_time, 2),

@@ -12,6 +12,7 @@ summary.json (train timings, greedy eval and random/idle baselines on the same e
 
 import csv
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
@@ -26,15 +27,11 @@ from algos.event_log import EventWriter  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
-class ScriptArgs:
+class ScriptArgs(parallel.DeviceArgs):
     """The script's own options (beside the algorithm's config)."""
 
     run_dir: str | None = None
     """Output folder (default: runs/<algo>_<env_id>__<seed>__<timestamp>)."""
-    num_devices: int | None = None
-    """Devices the envs and gradients are split over (None: all local ones, one per CPU
-    core or each GPU; 1: one multi-threaded device). Same updates on any count, up to
-    float rounding."""
     updates_per_chunk: int = 6
     """PPO updates per jitted chunk (one progress line per chunk); total updates are
     rounded down to a multiple of it."""
@@ -67,7 +64,9 @@ def run(args, algo) -> None:
     """Train `algo` (`algos.ippo` or `algos.mappo`) with `args` (its Config's fields and
     `ScriptArgs`') in jitted chunks, then save, evaluate and plot."""
     t_start = time.perf_counter()
-    num_devices = parallel.use_devices(args.num_devices, args.num_envs)
+    num_devices = parallel.start(args, args.num_envs)
+    main = jax.process_index() == 0  # writes the run directory and evaluates
+    say = print if main else lambda *a, **k: None
     steps_per_update = args.num_envs * args.num_steps
     num_updates = max(args.total_timesteps // steps_per_update, 1)
     chunk = min(args.updates_per_chunk, num_updates)
@@ -77,9 +76,11 @@ def run(args, algo) -> None:
     config = algo.Config(**{**fields, "total_timesteps": num_updates * steps_per_update})
     default_dir = f"runs/{algo.NAME}_{args.env_id}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.run_dir or default_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    print(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)"
-          f" on {num_devices} {jax.devices()[0].platform.upper()} device(s)")  # fmt: skip
+    if main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+    say(f"{num_updates} updates x {steps_per_update} env steps x {args.num_seeds} seed(s)"
+          f" on {num_devices} {jax.devices()[0].platform.upper()} device(s), "
+          f"{jax.process_count()} process(es)")  # fmt: skip
 
     # COMPILE: init, and one chunk of `chunk` updates (ahead of time, to time it).
     fns = algo.make_train_fns(config, num_devices=num_devices)
@@ -89,13 +90,14 @@ def run(args, algo) -> None:
         fns.init, fns.update_step, keys, ippo.RunnerState.ENV_FIELDS, num_devices, chunk
     )
     compile_time = time.perf_counter() - t0
-    print(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
+    say(f"compiled in {compile_time:.1f} s; writing to {run_dir}")
 
     # TRAIN: jitted chunks; log between them.
     history, t_train = {}, time.perf_counter()
-    events = EventWriter(run_dir / "tensorboard") if args.tensorboard else None
-    with open(run_dir / "metrics.csv", "w", newline="") as f_m, \
-         open(run_dir / "progress.csv", "w", newline="") as f_p:  # fmt: skip
+    events = EventWriter(run_dir / "tensorboard") if args.tensorboard and main else None
+    out = (lambda name: run_dir / name) if main else (lambda name: os.devnull)
+    with open(out("metrics.csv"), "w", newline="") as f_m, \
+         open(out("progress.csv"), "w", newline="") as f_p:  # fmt: skip
         metrics_csv, progress_csv = csv.writer(f_m), csv.writer(f_p)
         progress_csv.writerow(["chunk", "env_steps", "wall_s", "env_steps_per_s",
                                "episode_return", "crash_rate", "speed", "entropy"])  # fmt: skip
@@ -103,7 +105,7 @@ def run(args, algo) -> None:
             t0 = time.perf_counter()
             runner_state, metrics = jax.block_until_ready(run_chunk(runner_state))
             sps = chunk * steps_per_update * config.num_seeds / (time.perf_counter() - t0)
-            m = jax.tree.map(np.asarray, metrics)  # (num_seeds, chunk) each
+            m = parallel.host(metrics)  # (num_seeds, chunk) each
             if c == 0:
                 metrics_csv.writerow(["seed", "update", *m])
             for s, u in np.ndindex(config.num_seeds, chunk):
@@ -118,7 +120,7 @@ def run(args, algo) -> None:
             wall = time.perf_counter() - t_train
             progress_csv.writerow([c, steps, round(wall, 2), round(sps), *cs.values()])
             f_m.flush(), f_p.flush()
-            print(f"[{c + 1:>3}/{num_chunks}] env steps {steps:>9,d} | {sps:>6,.0f} env-steps/s"
+            say(f"[{c + 1:>3}/{num_chunks}] env steps {steps:>9,d} | {sps:>6,.0f} env-steps/s"
                   f" | return {cs['episode_return']:6.2f} | crash {cs['crash_rate']:6.1%}"
                   f" | speed {cs['speed']:5.2f} | entropy {cs['entropy']:.3f}")  # fmt: skip
     train_time = time.perf_counter() - t_train
@@ -126,7 +128,9 @@ def run(args, algo) -> None:
         events.close()
 
     # SAVE, RENDER, EVALUATE, PLOT
-    network_params = jax.device_get(runner_state.train_state.params)
+    network_params = parallel.host(runner_state.train_state.params)
+    if not main:
+        return
     env_steps = num_updates * steps_per_update * config.num_seeds
     train = {
         "env_steps": env_steps,

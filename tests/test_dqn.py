@@ -152,9 +152,10 @@ def test_crashed_agent_is_terminal_then_masked():
 
 
 def test_bad_config_raises_value_error_naming_the_key():
+    # batch_size 3: not a multiple of num_envs=2 (each env's replay gives an equal share)
     for field, value in [("num_envs", 0), ("tau", 0.0), ("gamma", 1.5), ("batch_size", 0),
                          ("exploration_final_eps", -0.1), ("buffer_size", 4),
-                         ("batch_size", 3)]:  # fmt: skip  (3: not a multiple of num_envs=2)
+                         ("batch_size", 3)]:  # fmt: skip
         with pytest.raises(ValueError, match=field):
             dqn.make_train_fns(dataclasses.replace(TINY, **{field: value}))
     with pytest.raises(ValueError, match="learning_starts"):

@@ -6,11 +6,15 @@ The 2-device runs need XLA host devices made before JAX starts, so they run in a
 subprocess (`jaxhighway.cpu.use_cpu_cores(2)`).
 """
 
+import csv
+import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
 
 import jax
+import numpy as np
 import pytest
 from helpers import PPO_TINY_SETUP
 
@@ -124,3 +128,83 @@ def test_minibatches_must_split_every_envs_samples():
     setup = {**PPO_TINY_SETUP, "num_steps": 3, "num_minibatches": 4}  # 3 steps x 2 agents
     with pytest.raises(ValueError, match="num_minibatches=4 must divide num_steps"):
         ippo.make_train_fns(ippo.Config(**setup))
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def _metrics(run_dir: Path) -> dict[str, np.ndarray]:
+    with open(run_dir / "metrics.csv") as f:
+        rows = list(csv.DictReader(f))
+    return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
+
+
+def test_two_processes_under_jax_distributed_train_as_two_devices(tmp_path):
+    """Two local CPU processes (one device each, gloo all-reduce) run train_ippo.py as one
+    jax.distributed job: process 0 writes the run directory, and its per-update metrics
+    equal those of one process training on two devices."""
+    script = [sys.executable, str(REPO / "examples" / "train_ippo.py"), "--num-envs", "4",
+              "--num-steps", "4", "--total-timesteps", "48", "--updates-per-chunk", "3",
+              "--eval-episodes", "2", "--controlled-vehicles", "2", "--vehicles-count", "2",
+              "--duration", "5", "--hidden-sizes", "8", "--no-tensorboard",
+              "--num-devices", "2"]  # fmt: skip
+    env = {**os.environ, "XLA_FLAGS": "--xla_backend_optimization_level=0"}
+    address = f"127.0.0.1:{_free_port()}"
+    jobs = [
+        subprocess.Popen(
+            [
+                *script,
+                "--run-dir",
+                str(tmp_path / "distributed"),
+                "--num-processes",
+                "2",
+                "--process-id",
+                str(i),
+                "--coordinator-address",
+                address,
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            env=env,
+        )  # fmt: skip
+        for i in (0, 1)
+    ]
+    outputs = [job.communicate(timeout=600)[0] for job in jobs]
+    for job, output in zip(jobs, outputs, strict=True):
+        assert job.returncode == 0, output[-3000:]
+    assert "2 CPU device(s), 2 process(es)" in outputs[0] and "greedy" in outputs[0]
+    assert "greedy" not in outputs[1]  # only process 0 reports
+    one = subprocess.run([*script, "--run-dir", str(tmp_path / "one")], capture_output=True,
+                         text=True, env=env, timeout=600)  # fmt: skip
+    assert one.returncode == 0, one.stderr[-3000:]
+    distributed, single = _metrics(tmp_path / "distributed"), _metrics(tmp_path / "one")
+    assert len(single["update"]) == 3
+    for k in single:
+        np.testing.assert_allclose(distributed[k], single[k], rtol=1e-4, atol=1e-6, err_msg=k)
+
+
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        (dict(num_processes=0), "num_processes must be >= 1"),
+        (dict(num_processes=2, process_id=2, coordinator_address="h:1"), r"allowed 0\.\.1"),
+        (dict(num_processes=2, process_id=0, coordinator_address="nohost"), "host:port"),
+        (dict(num_processes=2, process_id=0), "coordinator_address=None"),
+        (dict(num_processes=2, process_id=0, coordinator_address="h:1", num_devices=3),
+         "num_devices=3 is not divisible by num_processes=2"),
+    ],
+)  # fmt: skip
+def test_distributed_misconfiguration_fails_before_starting(args, match, monkeypatch):
+    monkeypatch.delenv("JAX_COORDINATOR_ADDRESS", raising=False)
+    with pytest.raises(ValueError, match=match):
+        parallel.start(parallel.DeviceArgs(**args), num_envs=4)
+
+
+def test_process_count_from_the_environment_must_be_an_integer(monkeypatch):
+    monkeypatch.setenv("JAX_NUM_PROCESSES", "two")
+    with pytest.raises(ValueError, match="JAX_NUM_PROCESSES='two' is not an integer"):
+        parallel.start(parallel.DeviceArgs(), num_envs=4)
