@@ -26,7 +26,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algos import dqn, parallel, reporting  # noqa: E402
-from algos.event_log import EventWriter  # noqa: E402
+from algos.scalar_log import ScalarLog, check_wandb  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,11 +45,15 @@ class Args(dqn.Config, parallel.DeviceArgs):
     tensorboard: bool = True
     """Also write each chunk's metrics (mean over seeds) as TensorBoard event files in
     <run_dir>/tensorboard (`tensorboard --logdir runs`)."""
+    wandb: bool = False
+    """Also log them to a Weights & Biases run (project "jaxhighway"; needs `pip install
+    wandb`, WANDB_MODE=offline logs without an account)."""
 
 
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
+    check_wandb(args.wandb)
     num_devices = parallel.start(args, args.num_envs)
     main = jax.process_index() == 0  # writes the run directory and evaluates
     say = print if main else lambda *a, **k: None
@@ -83,7 +87,7 @@ def main():
     # TRAIN: jitted chunks; log between them.
     history: dict[str, list] = {}
     t_train = time.perf_counter()
-    events = EventWriter(run_dir / "tensorboard") if args.tensorboard and main else None
+    events = ScalarLog(run_dir, config, args.tensorboard, args.wandb) if main else None
     with open(run_dir / "progress.csv" if main else os.devnull, "w", newline="") as f:
         writer = None
         for c in range(num_chunks):

@@ -23,7 +23,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from algos import ippo, parallel, reporting  # noqa: E402
-from algos.event_log import EventWriter  # noqa: E402
+from algos.scalar_log import ScalarLog, check_wandb  # noqa: E402
 
 
 @dataclasses.dataclass(frozen=True)
@@ -42,6 +42,9 @@ class ScriptArgs(parallel.DeviceArgs):
     tensorboard: bool = True
     """Also write each update's metrics (mean over seeds) as TensorBoard event files in
     <run_dir>/tensorboard (`tensorboard --logdir runs`)."""
+    wandb: bool = False
+    """Also log them to a Weights & Biases run (project "jaxhighway"; needs `pip install
+    wandb`, WANDB_MODE=offline logs without an account)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +67,7 @@ def run(args, algo) -> None:
     """Train `algo` (`algos.ippo` or `algos.mappo`) with `args` (its Config's fields and
     `ScriptArgs`') in jitted chunks, then save, evaluate and plot."""
     t_start = time.perf_counter()
+    check_wandb(args.wandb)
     num_devices = parallel.start(args, args.num_envs)
     main = jax.process_index() == 0  # writes the run directory and evaluates
     say = print if main else lambda *a, **k: None
@@ -94,7 +98,7 @@ def run(args, algo) -> None:
 
     # TRAIN: jitted chunks; log between them.
     history, t_train = {}, time.perf_counter()
-    events = EventWriter(run_dir / "tensorboard") if args.tensorboard and main else None
+    events = ScalarLog(run_dir, config, args.tensorboard, args.wandb) if main else None
     out = (lambda name: run_dir / name) if main else (lambda name: os.devnull)
     with open(out("metrics.csv"), "w", newline="") as f_m, \
          open(out("progress.csv"), "w", newline="") as f_p:  # fmt: skip
