@@ -85,9 +85,10 @@ print("same updates")
 
 
 def _same_updates(*algos: str) -> None:
+    env = {**os.environ, "XLA_FLAGS": "--xla_backend_optimization_level=0"}  # compile time
     out = subprocess.run(
         [sys.executable, "-c", SAME_UPDATES, *algos], capture_output=True, text=True,
-        timeout=600,
+        timeout=600, env=env,
     )  # fmt: skip
     assert out.returncode == 0, out.stdout + out.stderr
     assert "same updates" in out.stdout
