@@ -28,21 +28,19 @@ Differences from PureJaxRL / JaxMARL:
 
 import dataclasses
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any, Literal, NamedTuple
 
-import distrax
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 import tyro
-from flax.linen.initializers import constant, orthogonal
 from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
+from algos.networks import MLP, ActorCritic  # noqa: F401  (the algorithm API)
 from algos.parallel import Collectives
 
 NAME = "ippo"
@@ -104,57 +102,6 @@ class Config(RunConfig):
     @property
     def num_vehicles(self) -> int:
         return self.vehicles_count
-
-
-# NETWORKS
-class MLP(nn.Module):
-    """Hidden layers with orthogonal(sqrt 2) init, then a linear head."""
-
-    hidden_sizes: Sequence[int]
-    out_dim: int
-    out_scale: float
-    activation: str = "tanh"
-
-    @nn.compact
-    def __call__(self, x):
-        act = nn.tanh if self.activation == "tanh" else nn.relu
-        for width in self.hidden_sizes:
-            x = nn.Dense(width, kernel_init=orthogonal(np.sqrt(2)), bias_init=constant(0.0))(x)
-            x = act(x)
-        return nn.Dense(
-            self.out_dim, kernel_init=orthogonal(self.out_scale), bias_init=constant(0.0)
-        )(x)
-
-
-class ActorCritic(nn.Module):
-    """Separate actor and critic MLPs on flattened inputs: the actor on the observation
-    (its last `obs_ndim` axes: 2 for Kinematics, 3 for TimeToCollision), the critic on
-    the same observation (IPPO) or on its own input (its last `critic_ndim` axes; MAPPO's
-    global state, `algos.mappo`)."""
-
-    action_dim: int
-    hidden_sizes: Sequence[int] = (128, 128)
-    activation: str = "tanh"
-    obs_ndim: int = 2
-    critic_ndim: int | None = None  # None: the critic reads the observation
-
-    def setup(self):
-        self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
-        self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
-
-    def __call__(self, x, critic_x=None):
-        critic_x = x if critic_x is None else critic_x
-        return self.policy(x), self.value(critic_x)
-
-    def policy(self, x):
-        """Actor only, (..., *observation shape) -> Categorical over (...)."""
-        x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
-        return distrax.Categorical(logits=self.actor(x))
-
-    def value(self, x):
-        """Critic only, (..., *critic input shape) -> (...)."""
-        ndim = self.obs_ndim if self.critic_ndim is None else self.critic_ndim
-        return self.critic(x.reshape((*x.shape[: x.ndim - ndim], -1)))[..., 0]
 
 
 def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> ActorCritic:
