@@ -41,9 +41,8 @@ import tyro
 from flax.training.train_state import TrainState
 
 import jaxhighway
-from algos import replay
+from algos import parallel, replay
 from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
-from algos.parallel import Collectives
 from jaxhighway.config import resolve_config
 
 NAME = "dqn"
@@ -278,9 +277,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
     env, env_params = make_env(config)
     num_envs, num_agents = config.num_envs, env.num_agents
     _check(config, num_envs * num_agents)
-    if num_devices < 1 or num_envs % num_devices:
-        raise ValueError(f"num_envs={num_envs} is not divisible by num_devices={num_devices}")
-    col = Collectives(num_envs, num_devices)
+    col = parallel.collectives(num_envs, num_devices)
     num_iterations = config.total_timesteps // num_envs
     network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
     obs_shape = env.observation_shape[1:]  # one agent's
@@ -342,8 +339,17 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
         loss = jnp.sum(optax.huber_loss(q_taken, y) * weight) / count
         return loss, jnp.sum(q_taken * weight) / count
 
-    def _gradient_step(carry, key):
-        train_state, storage, steps = carry
+    def _learn(train_state, storage, steps, key):
+        """`gradient_steps` gradient steps on batches of the replay after `steps` adds."""
+
+        def gradient_step(train_state, key):
+            return _gradient_step(train_state, storage, steps, key)
+
+        keys = jax.random.split(key, config.gradient_steps)
+        train_state, (loss, q_mean) = jax.lax.scan(gradient_step, train_state, keys)
+        return train_state, jnp.mean(loss), jnp.mean(q_mean)
+
+    def _gradient_step(train_state, storage, steps, key):
         batch = replay.sample(storage, steps, col.env_keys(key), per_env)
         count = jnp.maximum(col.psum(jnp.sum(batch.valid.astype(float_dtype))), 1.0)
         (loss, q_mean), grads = jax.value_and_grad(_loss, has_aux=True)(
@@ -359,14 +365,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
             train_state.params,
         )
         train_state = train_state.replace(target_params=target_params, gradient_steps=steps)
-        return (train_state, storage, steps), (loss, q_mean)
-
-    def _learn(train_state, storage, steps, key):
-        keys = jax.random.split(key, config.gradient_steps)
-        (train_state, *_), (loss, q_mean) = jax.lax.scan(
-            _gradient_step, (train_state, storage, steps), keys
-        )
-        return train_state, jnp.mean(loss), jnp.mean(q_mean)
+        return train_state, (loss, q_mean)
 
     def _skip(train_state, storage, steps, key):
         nan = jnp.full((), jnp.nan, float_dtype)

@@ -39,9 +39,9 @@ import tyro
 from flax.training.train_state import TrainState
 
 import jaxhighway
+from algos import parallel
 from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
 from algos.networks import MLP, ActorCritic  # noqa: F401  (the algorithm API)
-from algos.parallel import Collectives
 
 NAME = "ippo"
 
@@ -231,9 +231,7 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
             f"controlled_vehicles = {env_samples} (every minibatch takes an equal share "
             "of each env's samples)"
         )
-    if num_devices < 1 or num_envs % num_devices:
-        raise ValueError(f"num_envs={num_envs} is not divisible by num_devices={num_devices}")
-    col = Collectives(num_envs, num_devices)
+    col = parallel.collectives(num_envs, num_devices)
     local_envs = col.local_envs
     num_actors = local_envs * num_agents  # on this device
     network = algo.make_network(
@@ -419,7 +417,7 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
             """(num_steps, num_actors, ...) -> (num_minibatches, local_envs * share, ...):
             minibatch m holds the m-th `share` of every env's samples in `order`."""
             share = env_samples // config.num_minibatches
-            x = x.reshape((num_steps, local_envs, env_samples // num_steps, *x.shape[2:]))
+            x = x.reshape((num_steps, local_envs, num_agents, *x.shape[2:]))
             x = jnp.moveaxis(x, 0, 1).reshape((local_envs, env_samples, *x.shape[3:]))
             x = jax.vmap(lambda samples, o: samples[o])(x, order)
             x = x.reshape((local_envs, config.num_minibatches, share, *x.shape[2:]))

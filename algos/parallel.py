@@ -68,6 +68,20 @@ class Collectives(NamedTuple):
         return self.local(jax.random.split(key, self.num_envs))
 
 
+def collectives(num_envs: int, num_devices: int) -> Collectives:
+    """`Collectives` for `num_envs` envs on `num_devices` devices.
+
+    Raises:
+        ValueError: `num_devices` < 1 or not dividing `num_envs`.
+    """
+    if num_devices < 1 or num_envs % num_devices:
+        raise ValueError(
+            f"num_envs={num_envs} is not divisible by num_devices={num_devices}: each "
+            "device steps an equal share of the envs"
+        )
+    return Collectives(num_envs, num_devices)
+
+
 def check_devices(num_envs: int, num_devices: int) -> None:
     """ValueError unless `num_devices` is in 1..len(jax.devices()) and divides
     `num_envs` (before anything is compiled)."""
@@ -79,11 +93,7 @@ def check_devices(num_envs: int, num_devices: int) -> None:
             f"device(s), allowed 1..{len(available)} (on CPU, jaxhighway.cpu.use_cpu_cores "
             "makes one per core before JAX starts)"
         )
-    if num_envs % num_devices:
-        raise ValueError(
-            f"num_envs={num_envs} is not divisible by num_devices={num_devices}: each "
-            "device steps an equal share of the envs"
-        )
+    collectives(num_envs, num_devices)
 
 
 def mesh(num_devices: int) -> jax.sharding.Mesh:
@@ -223,7 +233,6 @@ def start(args: DeviceArgs, num_envs: int) -> int:
             that is not host:port, or a bad device count (`use_devices`), before anything
             is compiled.
     """
-    env = os.environ
     num_processes = _flag(args.num_processes, "JAX_NUM_PROCESSES", 1, "num_processes")
     if num_processes < 1:
         raise ValueError(f"num_processes must be >= 1, got {num_processes}")
@@ -234,7 +243,7 @@ def start(args: DeviceArgs, num_envs: int) -> int:
                 f"process_id={process_id}: allowed 0..{num_processes - 1} (num_processes="
                 f"{num_processes})"
             )
-        address = args.coordinator_address or env.get("JAX_COORDINATOR_ADDRESS")
+        address = args.coordinator_address or os.environ.get("JAX_COORDINATOR_ADDRESS")
         host, _, port = (address or "").rpartition(":")
         if not host or not port.isdigit():
             raise ValueError(
