@@ -305,10 +305,17 @@ def compile_chunks(
     def init_all(data):
         return jax.vmap(init)(jax.random.wrap_key_data(data))
 
-    layout = None
-    if device_mesh.size > 1:  # made in place, also across processes (jax.distributed)
+    if device_mesh.size == 1:
+        runner_state = jax.jit(init_all)(key_data)
+    elif jax.process_count() == 1:
+        # Made on one device, then copied into place: the init program partitioned over
+        # several XLA:CPU devices (out_shardings) intermittently wedged XLA:CPU's thread
+        # pool on 2 cores (every thread waiting, nothing running) with 5 seeds x 1024 envs.
         layout = shardings(specs(jax.eval_shape(init_all, key_data), env_fields), device_mesh)
-    runner_state = jax.jit(init_all, out_shardings=layout)(key_data)
+        runner_state = jax.device_put(jax.jit(init_all)(key_data), layout)
+    else:  # made in place: each process holds only its own devices' shards
+        layout = shardings(specs(jax.eval_shape(init_all, key_data), env_fields), device_mesh)
+        runner_state = jax.jit(init_all, out_shardings=layout)(key_data)
     run_chunk = chunk_runner(
         update_step, runner_state, env_fields, device_mesh, updates,
         jaxhighway.compiler_options(),
