@@ -87,21 +87,32 @@ def make_evaluate(
             return act(network_params, obs, key, policy_id)
 
         record, ret = metrics.rollout(env, env_params, policy, key, num_episodes)
-        ended = jnp.any(record.ended, axis=-1)  # (steps, episodes)
-        first_end = jnp.where(jnp.any(ended, axis=0), jnp.argmax(ended, axis=0), len(ended) - 1)
-        crashed = jnp.any(record.crashed & record.valid, axis=0)  # (episodes, agents)
-        return {
-            "return": jnp.mean(ret),
-            "crash_rate": jnp.mean(crashed),
-            "speed": jnp.sum(jnp.where(record.valid, record.speed, 0.0))
-            / jnp.maximum(jnp.sum(record.valid), 1),
-            "episode_length": jnp.mean(first_end + 1.0),
-            "return_per_agent": jnp.mean(ret, axis=0),
-            "crash_rate_per_agent": jnp.mean(crashed, axis=0),
-            "driving": metrics.summarize(record, period),
-        }
+        return episode_metrics(record, ret, period)
 
     return evaluate
+
+
+def episode_metrics(record: metrics.DrivingRecord, ret: jax.Array, period: float) -> dict:
+    """`make_evaluate`'s metrics of recorded episodes (jaxhighway's or highway-env's).
+
+    Args:
+        record: (steps, episodes, num_agents), as `metrics.rollout` returns it.
+        ret: (episodes, num_agents) per-agent returns.
+        period: env step period [s].
+    """
+    ended = jnp.any(record.ended, axis=-1)  # (steps, episodes)
+    first_end = jnp.where(jnp.any(ended, axis=0), jnp.argmax(ended, axis=0), len(ended) - 1)
+    crashed = jnp.any(record.crashed & record.valid, axis=0)  # (episodes, agents)
+    return {
+        "return": jnp.mean(ret),
+        "crash_rate": jnp.mean(crashed),
+        "speed": jnp.sum(jnp.where(record.valid, record.speed, 0.0))
+        / jnp.maximum(jnp.sum(record.valid), 1),
+        "episode_length": jnp.mean(first_end + 1.0),
+        "return_per_agent": jnp.mean(ret, axis=0),
+        "crash_rate_per_agent": jnp.mean(crashed, axis=0),
+        "driving": metrics.summarize(record, period),
+    }
 
 
 def evaluate_policies(
@@ -137,6 +148,63 @@ def evaluate_policies(
         summary["episodes"] = num_episodes
         results[policy] = summary
     return results
+
+
+def highway_env_config(config: Config) -> dict[str, Any]:
+    """The highway-env config dict of an algorithm config (`env_config` without jaxhighway's
+    own keys). Raises ValueError where highway-env has no equivalent: a traffic mixture or a
+    multi-agent termination other than agent 0's crash."""
+    cfg = algo_of(config).env_config(config)
+    if cfg.pop("multi_agent_termination", "agent_0") != "agent_0":
+        raise ValueError(
+            "multi_agent_termination: highway-env ends an episode on agent 0's crash only "
+            f"('agent_0'), got {config.multi_agent_termination!r}"
+        )
+    if "other_vehicles_mixture" in cfg:
+        raise ValueError("traffic: highway-env has no traffic mixture; pick one class")
+    return cfg
+
+
+def highway_env_rollouts(
+    config: Config,
+    network_params: Any,
+    num_episodes: int,
+    seed: int = 0,
+    after_reset: Callable[[Any], None] | None = None,
+) -> tuple[metrics.DrivingRecord, np.ndarray]:
+    """The greedy policy of one trained network (no seed axis) driving `num_episodes`
+    episodes of real highway-env (`highway_env_config(config)`, reset seeds seed, seed+1,
+    ...), each to its end. `after_reset(env)` may edit an env after each reset. Needs
+    highway-env (the test extra).
+
+    Returns:
+        (DrivingRecord (steps, num_episodes, num_agents) as `metrics.rollout` records
+        jaxhighway's, per-agent returns (num_episodes, num_agents)).
+    """
+    import gymnasium as gym
+    import highway_env  # noqa: F401  (registers the ids)
+
+    from parity.driving_metrics import record_highway_env_episode
+
+    env, env_params = algo_of(config).make_env(config)
+    act = jax.jit(make_policy(config))
+    steps = env.episode_step_bound(env_params)
+    hw = gym.make(config.resolved_env_id, config=highway_env_config(config))
+
+    def policy(t, obs):
+        a = act(network_params, jnp.asarray(np.stack(obs)), jax.random.key(t), 0)
+        return tuple(int(x) for x in np.asarray(a))
+
+    records, returns = [], []
+    for episode in range(num_episodes):
+        hw.reset(seed=seed + episode)
+        if after_reset is not None:
+            after_reset(hw)
+        record, ret = record_highway_env_episode(hw, policy, steps)
+        records.append(record)
+        returns.append(ret)
+    hw.close()
+    return jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *records), np.stack(returns)
 
 
 def format_table(results: dict[str, dict[str, Any]]) -> str:

@@ -30,7 +30,7 @@ import tyro
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import jaxhighway  # noqa: E402
-from algos import evaluation, ippo, parallel  # noqa: E402
+from algos import evaluation, intervals, ippo, parallel  # noqa: E402
 from algos.common import TRAFFIC_MODELS, EnvId  # noqa: E402
 from jaxhighway import behaviors, metrics  # noqa: E402
 
@@ -143,51 +143,23 @@ def cross_evaluate(config, env_params, network_params, episodes, seed, randomize
 
 def highway_env_check(config, network_params, episodes: int, seed: int, randomize: bool) -> dict:
     """The ego trained against each highway-env class, among that class in highway-env."""
-    import gymnasium as gym
-    import highway_env  # noqa: F401
-
-    from parity.driving_metrics import record_highway_env_episode
     from parity.mixed_traffic import use_class_parameters
 
-    env, env_params = ippo.make_env(config)
-    act = jax.jit(evaluation.make_policy(config))
-    steps = env.episode_step_bound(env_params)
+    env, _ = ippo.make_env(config)
     period = 1 / env.env_config.policy_frequency
     out = {}
     for i, model in enumerate(MODELS[:4]):
         net = jax.tree.map(lambda x, i=i: x[i], network_params)
-        cfg = ippo.env_config(dataclasses.replace(config, traffic=model))
-        for key in ("multi_agent_termination", "other_vehicles_mixture"):
-            cfg.pop(key, None)  # jaxhighway's own keys
-        cfg["other_vehicles_type"] = behaviors.CLASS_PATHS[i]
-        hw = gym.make(config.env_id, config=cfg)
-        records = []
-        for ep in range(episodes):
-            hw.reset(seed=seed + ep)
-            if not randomize:
-                use_class_parameters(hw)
-
-            def policy(t, obs, net=net):
-                a = act(net, jnp.asarray(np.stack(obs)), jax.random.key(t), 0)
-                return tuple(int(x) for x in np.asarray(a))
-
-            records.append(record_highway_env_episode(hw, policy, steps)[0])
-        hw.close()
-        record = jax.tree.map(lambda *xs: jnp.stack(xs, axis=1), *records)
+        record, _ = evaluation.highway_env_rollouts(
+            dataclasses.replace(config, traffic=model), net, episodes, seed,
+            after_reset=None if randomize else use_class_parameters,
+        )  # fmt: skip
         summary = metrics.summarize(record, period)
         names = ("completion_rate", "collision_rate", "off_road_rate", "mean_speed")
         out[model] = {k: float(summary[k]) for k in names}
         out[model]["episodes"] = episodes
         print(f"highway-env, {model}: " + ", ".join(f"{k} {v:.3f}" for k, v in out[model].items()))
     return out
-
-
-def wilson(rate: float, n: int) -> tuple[float, float]:
-    """95% Wilson interval of a binomial rate over n trials."""
-    z = 1.96
-    centre = (rate + z * z / (2 * n)) / (1 + z * z / n)
-    half = z / (1 + z * z / n) * np.sqrt(rate * (1 - rate) / n + z * z / (4 * n * n))
-    return centre - half, centre + half
 
 
 def compare_with_highway_env(hw: dict, results: dict, episodes: int) -> str:
@@ -199,7 +171,7 @@ def compare_with_highway_env(hw: dict, results: dict, episodes: int) -> str:
         cell = cell_of(results, i, i)
         for name, r, n in (("highway-env", hw[model], hw[model]["episodes"]),
                            ("jaxhighway", cell, episodes)):  # fmt: skip
-            lo, hi = wilson(r["collision_rate"], int(n))
+            lo, hi = intervals.wilson(r["collision_rate"], int(n))
             lines.append(f"| {model} | {name} | {int(n)} | {r['collision_rate']:.1%} "
                          f"({lo:.0%}-{hi:.0%}) | {r['completion_rate']:.1%} | "
                          f"{r['mean_speed']:.2f} |")  # fmt: skip
