@@ -39,6 +39,13 @@ class RunConfig:
     observation: Literal["default", "TimeToCollision"] = "default"
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
     TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway ids only)."""
+    action: Literal["DiscreteMetaAction", "DiscreteAction"] = "DiscreteMetaAction"
+    """Each agent's action type: highway-env's meta-actions (lane changes, faster,
+    slower), or DiscreteAction's grid of `actions_per_axis`^2 (acceleration, steering)
+    commands (highway ids only)."""
+    actions_per_axis: int = 5
+    """DiscreteAction's grid size per axis (5: 25 actions over [-5, 5] m/s2 x
+    [-pi/4, pi/4] rad)."""
     traffic: TRAFFIC_MODELS = "IDMVehicle"
     """The traffic's behaviour model (`jaxhighway.behaviors`; highway ids only for all
     but IDMVehicle): one of highway-env's classes, or "mixture" (the four in equal
@@ -63,6 +70,9 @@ def env_config(config: Any) -> dict[str, Any]:
     if config.observation != "default":
         cfg["observation"] = {"type": "MultiAgentObservation",
                               "observation_config": {"type": config.observation}}  # fmt: skip
+    if config.action == "DiscreteAction":
+        cfg["action"] = {"type": "MultiAgentAction", "action_config": {
+            "type": "DiscreteAction", "actions_per_axis": config.actions_per_axis}}  # fmt: skip
     if config.traffic == "mixture":
         cfg["other_vehicles_mixture"] = {name: 1.0 for name in CLASS_NAMES}
     elif config.traffic != "IDMVehicle":

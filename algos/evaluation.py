@@ -24,11 +24,12 @@ from flax import serialization
 import jaxhighway
 from algos import dqn, ippo, mappo
 from jaxhighway import metrics
+from jaxhighway.actions import IDLE_ID
+from jaxhighway.continuous_actions import discrete_action_table
 
 ALGOS = {ippo.NAME: ippo, mappo.NAME: mappo, dqn.NAME: dqn}
 
 POLICIES = ("greedy", "random", "idle")
-IDLE_ACTION = 1  # DiscreteMetaAction IDLE
 EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
 Config = ippo.Config | mappo.Config | dqn.Config
 
@@ -47,19 +48,29 @@ def algo_of(config: Config):
 def make_policy(config: Config) -> Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]:
     """`act(network_params, obs, key, policy_id) -> actions` for obs
     (..., obs_vehicles, num_features); `policy_id` indexes `POLICIES` (0 greedy, 1 uniform
-    random, 2 always IDLE) and may be traced."""
+    random, 2 always idle: DiscreteMetaAction's IDLE, DiscreteAction's command nearest to
+    zero acceleration and steering) and may be traced."""
     algo = algo_of(config)
     env, _ = algo.make_env(config)
     obs_ndim = len(env.env_config.single_observation_shape)
     network = algo.make_network(config, env.num_actions, obs_ndim)
+    idle_id = idle_action(env.env_config)
 
     def act(network_params, obs, key, policy_id):
         greedy = algo.greedy_action(network, network_params, obs)
         random = jax.random.randint(key, greedy.shape, 0, env.num_actions, jnp.int32)
-        idle = jnp.full(greedy.shape, IDLE_ACTION, jnp.int32)
+        idle = jnp.full(greedy.shape, idle_id, jnp.int32)
         return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
 
     return act
+
+
+def idle_action(env_config) -> int:
+    """The "idle" baseline's action id: DiscreteMetaAction's IDLE, or the DiscreteAction
+    id whose (acceleration, steering) is nearest to (0, 0)."""
+    if env_config.action_type == "DiscreteAction":
+        return int(np.argmin(np.abs(discrete_action_table(env_config)).sum(axis=1)))
+    return IDLE_ID
 
 
 def make_evaluate(

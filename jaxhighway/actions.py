@@ -92,7 +92,7 @@ def check_action(action, config: EnvConfig, num_agents: int) -> None:
         raise ValueError(error)
     if not np.all(np.asarray(action_in_range(a, config))):
         raise ValueError(
-            f"action {a.tolist()!r} is not allowed; DiscreteMetaAction ids are integers "
+            f"action {a.tolist()!r} is not allowed; {config.action_type} ids are integers "
             f"in [0, {config.num_actions - 1}]"
         )
 

@@ -46,6 +46,22 @@ DISCRETE_META_DEFAULTS = {
     "target_speeds": [20.0, 25.0, 30.0],
 }
 
+# ContinuousAction's keys (highway_env/envs/common/action.py); None ranges take the class
+# defaults ACCELERATION_RANGE (-5, 5) m/s2 and STEERING_RANGE (-pi/4, pi/4) rad.
+CONTINUOUS_DEFAULTS = {
+    "type": "ContinuousAction",
+    "acceleration_range": None,
+    "steering_range": None,
+    "speed_range": None,
+    "longitudinal": True,
+    "lateral": True,
+    "dynamical": False,
+    "clip": True,
+}
+DISCRETE_ACTION_DEFAULTS = {**CONTINUOUS_DEFAULTS, "type": "DiscreteAction", "actions_per_axis": 3}
+# At most this many discrete actions (actions_per_axis ** 2, an action table on device).
+MAX_DISCRETE_ACTIONS = 2**16
+
 # Keys of jaxhighway's own (not highway-env's), with their defaults.
 EXTRA_DEFAULTS = {
     # When a multi-agent episode ends: "agent_0" (as highway-env: agent 0 crashed or
@@ -306,13 +322,50 @@ def _resolve_discrete_meta(inner: dict) -> dict:
     return cfg
 
 
+def _resolve_continuous(inner: dict) -> dict:
+    """ContinuousAction's options (also DiscreteAction's, with `actions_per_axis`)."""
+    where = "action"
+    discrete = inner["type"] == "DiscreteAction"
+    defaults = DISCRETE_ACTION_DEFAULTS if discrete else CONTINUOUS_DEFAULTS
+    _check_keys(inner, defaults, where)
+    cfg = {**copy.deepcopy(defaults), **inner}
+    for key in ("longitudinal", "lateral", "dynamical", "clip"):
+        cfg[key] = _bool(cfg, key, where)
+    if not (cfg["lateral"] or cfg["longitudinal"]):  # highway-env raises the same
+        raise ValueError("Either longitudinal and/or lateral control must be enabled")
+    if cfg["dynamical"]:
+        raise NotImplementedError(
+            "action dynamical=True (highway-env's BicycleVehicle, with tyre friction) is not "
+            "supported yet; dynamical=False drives the kinematic Vehicle"
+        )
+    # highway-env takes `range if range else default`: None and () give the default.
+    defaults_of = {"acceleration_range": (-5.0, 5.0), "steering_range": (-np.pi / 4, np.pi / 4)}
+    for key, default in defaults_of.items():
+        cfg[key] = _pair(cfg, key, where) if cfg[key] else [float(v) for v in default]
+    if cfg["speed_range"]:
+        cfg["speed_range"] = _pair(cfg, "speed_range", where, distinct=False)
+        if cfg["speed_range"][0] > cfg["speed_range"][1]:
+            _fail(where, "speed_range", cfg["speed_range"], "it must be [min speed, max speed]")
+    else:
+        cfg["speed_range"] = None
+    if cfg["type"] == "DiscreteAction":
+        size = 2 if cfg["lateral"] and cfg["longitudinal"] else 1
+        most = int(MAX_DISCRETE_ACTIONS ** (1 / size))
+        cfg["actions_per_axis"] = _int(cfg, "actions_per_axis", 1, most, where)
+    return cfg
+
+
 # highway-env type name -> resolver of its options, for each of the two config dicts.
 OBSERVATION_TYPES = {
     "Kinematics": _resolve_kinematics,
     "ExitObservation": _resolve_kinematics,
     "TimeToCollision": _resolve_ttc,
 }
-ACTION_TYPES = {"DiscreteMetaAction": _resolve_discrete_meta}
+ACTION_TYPES = {
+    "DiscreteMetaAction": _resolve_discrete_meta,
+    "ContinuousAction": _resolve_continuous,
+    "DiscreteAction": _resolve_continuous,
+}
 
 
 def _resolve_typed(value: Any, where: str, wrapper: str, inner_key: str, default: str,
@@ -372,6 +425,20 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
         if kind == "ExitObservation":  # needs exit-v0's exit lane, in highway-env too
             raise ValueError(message)
         raise NotImplementedError(message + " (highway-env has it: not ported to this road yet)")
+    act = cfg["action"]
+    action_kind = act.get("action_config", act)["type"]
+    allowed = getattr(scenario, "action_types", ("DiscreteMetaAction",))
+    if action_kind not in allowed:
+        raise NotImplementedError(
+            f"action type {action_kind!r} is not available on {env_id} yet; allowed: "
+            f"{list(allowed)} (highway-env has it: not ported to this road yet)"
+        )
+    if kind == "TimeToCollision" and action_kind != "DiscreteMetaAction":
+        raise ValueError(
+            f"observation type 'TimeToCollision' needs MDP vehicles (DiscreteMetaAction): "
+            f"highway-env reads their speed_index and target_speeds, which a {action_kind} "
+            "vehicle has not"
+        )
     if kind == "TimeToCollision":
         from jaxhighway.time_to_collision import time_bins
 

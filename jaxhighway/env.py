@@ -13,6 +13,15 @@ from jax._src import core as jax_core
 
 from jaxhighway.actions import action_ids, apply_meta_action, check_action
 from jaxhighway.collisions import handle_collisions, handle_listed_collisions, listed_pairs
+from jaxhighway.constants import MAX_SPEED, MIN_SPEED
+from jaxhighway.continuous_actions import (
+    as_kinematic_controlled,
+    check_continuous_action,
+    clip_command,
+    commands,
+    speed_limits,
+)
+from jaxhighway.continuous_actions import steering_tangent as command_tangent
 from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.linear_vehicle import linear_steering_tangent
@@ -95,7 +104,33 @@ class Env:
 
     @property
     def action_shape(self) -> tuple[int, ...]:
-        return (self.num_agents,) if self.env_config.multi_agent_action else ()
+        c = self.env_config
+        agents = (self.num_agents,) if c.multi_agent_action else ()
+        if c.action_type == "ContinuousAction":
+            return (*agents, c.action_size)
+        return agents
+
+    def _check_action(self, action) -> None:
+        """Raise ValueError on a bad action (host-side, concrete values)."""
+        if self.env_config.action_type == "ContinuousAction":
+            check_continuous_action(action, self.env_config, self.num_agents)
+        else:
+            check_action(action, self.env_config, self.num_agents)
+
+    def _continuous_action(self, action: Array, device_checks: bool) -> Array:
+        """ContinuousAction's action as an array (shape checked statically); with
+        `device_checks`, a host callback raises on a non-finite entry."""
+        action = jnp.asarray(action)
+        try:
+            check_continuous_action(
+                np.zeros(action.shape, action.dtype), self.env_config, self.num_agents
+            )
+        except ValueError as e:
+            raise ValueError(str(e)) from None
+        if device_checks:
+            bad = functools.partial(_raise_if_bad_continuous, self.env_config, self.num_agents)
+            jax.debug.callback(bad, jnp.any(~jnp.isfinite(action)), action)
+        return action
 
     def _action_ids(self, action: Array, device_checks: bool) -> Array:
         """(num_agents,) action ids (-1 where invalid); with `device_checks`, a host
@@ -143,7 +178,7 @@ class Env:
         if not _top_level():
             return self._traced_step(key, state, action, params)
         if self.checked:
-            check_action(action, self.env_config, self.num_agents)
+            self._check_action(action)
         return self._step(key, state, action, params)
 
     def step_auto_reset(
@@ -225,7 +260,8 @@ class HighwayEnv(Env):
     # ------------------------------------------------------------------ pure API
     def reset_env(self, key: Array, params: EnvParams) -> tuple[Array, EnvState]:
         """Sample a new episode (no auto-reset logic)."""
-        vehicles = spawn_vehicles(key, params, self.env_config)
+        vehicles = as_kinematic_controlled(spawn_vehicles(key, params, self.env_config),
+                                           self.env_config)  # fmt: skip
         state = EnvState(
             vehicles=vehicles,
             time=jnp.zeros((), float_dtype()),
@@ -255,16 +291,20 @@ class HighwayEnv(Env):
             )
         return obs if self.multi_agent else obs[0]
 
-    def _simulate(self, vehicles: Vehicles, params: EnvParams) -> tuple[Vehicles, Array]:
+    def _simulate(
+        self, vehicles: Vehicles, params: EnvParams, command=None
+    ) -> tuple[Vehicles, Array]:
         """One env step's frames. Returns (vehicles, whether the collision test's
-        exhaustive path was needed).
+        exhaustive path was needed). `command`: the controlled kinematic vehicles'
+        (acceleration, steering tangent, min speed, max speed), (num_agents,) each, or
+        None for MDP vehicles.
 
         The frames run with the collision test's fast path; if its bounds were exceeded
         in some frame (a dense pile-up), the step is redone from the same start with the
         exhaustive path in every frame, in a while loop that runs at most once. Its input
         is made loop-variant so that XLA cannot hoist the redo out of the loop.
         """
-        fast, needed = self._frames(vehicles, params, exhaustive=False)
+        fast, needed = self._frames(vehicles, params, False, command)
         if self.listed_collision_pairs is not None:  # no bound to exceed
             return fast, needed
 
@@ -273,21 +313,28 @@ class HighwayEnv(Env):
             # x - 0 keeps every value and the sign of zeros; XLA cannot fold it (zero is a
             # loop carry, not a constant).
             start = vehicles.replace(position=vehicles.position - zero)
-            return self._frames(start, params, exhaustive=True)[0], jnp.zeros((), bool), zero * 0.5
+            redone = self._frames(start, params, True, command)[0]
+            return redone, jnp.zeros((), bool), zero * 0.5
 
         zero = jnp.zeros((), vehicles.position.dtype)
         vehicles, _, _ = jax.lax.while_loop(lambda c: c[1], redo, (fast, needed, zero))
         return vehicles, needed
 
-    def _frames(self, vehicles: Vehicles, params: EnvParams, exhaustive: bool):
+    def _frames(self, vehicles: Vehicles, params: EnvParams, exhaustive: bool, command=None):
         c = self.env_config
         dt = c.dt
         exact = self.bit_exact
+        controlled = self.controlled
+        limits = None
+        if command is not None and c.speed_range is not None:
+            n, dtype = c.num_vehicles, vehicles.speed.dtype
+            low = jnp.full((n,), MIN_SPEED, dtype).at[controlled].set(command[2])
+            limits = (low, jnp.full((n,), MAX_SPEED, dtype).at[controlled].set(command[3]))
 
         def frame(carry, _):
             # `direction` (cos, sin of the headings) is computed once per frame and
             # shared: XLA:CPU's sin and cos are slow and fusion would duplicate them.
-            v, order, direction = carry
+            v, order, direction, command_acc = carry
             index = neighbour_index(v.position, order, c.lanes_count)
             # 2. road.act(): controlled vehicles follow their targets, traffic runs IDM/MOBIL.
             v, idm_acc = idm_act(v, index, params, c.lanes_count, exact, direction)
@@ -297,33 +344,52 @@ class HighwayEnv(Env):
             if v.behavior is not None:
                 tan_steering = with_linear_steering(v, tan_steering, exact)
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
+            if command is not None:  # kinematic Vehicles: the stored, clipped command
+                command_acc = clip_command(v.speed[controlled], v.crashed[controlled],
+                                           command_acc, command[2], command[3])  # fmt: skip
+                acc = acc.at[controlled].set(command_acc)
+                tan_steering = tan_steering.at[controlled].set(command[1])
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact)
+            v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact,
+                                speed_limits=limits)  # fmt: skip
             direction = heading_direction(v.heading, exact)
             order = resort(v.position[:, 0], order)
             if self.listed_collision_pairs is not None:
                 v = handle_listed_collisions(v, self.listed_collision_pairs, dt, exact, direction)
-                return (v, order, direction), jnp.zeros((), bool)
+                return (v, order, direction, command_acc), jnp.zeros((), bool)
             v, exceeded = handle_collisions(
                 v, order, dt, self.collision_window, self.max_collision_pairs, exact,
                 direction, exhaustive,
             )  # fmt: skip
-            return (v, order, direction), exceeded
+            return (v, order, direction, command_acc), exceeded
 
         direction = heading_direction(vehicles.heading, exact)
-        carry = (vehicles, initial_order(vehicles.position[:, 0]), direction)
-        (vehicles, _, _), exceeded = jax.lax.scan(frame, carry, None, length=c.n_frames)
+        command_acc = None if command is None else command[0]
+        carry = (vehicles, initial_order(vehicles.position[:, 0]), direction, command_acc)
+        (vehicles, *_), exceeded = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles, jnp.any(exceeded)
 
     def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
-        ids = self._action_ids(action, device_checks)
-        # 1. Time advances before simulating; the action sets targets on frame 0.
+        # 1. Time advances before simulating; the action sets targets (MDP vehicles) or
+        # the command (kinematic Vehicles) on frame 0.
         time = state.time + 1 / c.policy_frequency
-        vehicles = apply_meta_action(state.vehicles, self.controlled, ids, params, c)
-        vehicles, exhaustive = self._simulate(vehicles, params)
+        vehicles, command = state.vehicles, None
+        if c.action_type == "DiscreteMetaAction":
+            ids = self._action_ids(action, device_checks)
+            vehicles = apply_meta_action(vehicles, self.controlled, ids, params, c)
+        else:
+            if c.action_type == "DiscreteAction":
+                action = self._action_ids(action, device_checks)
+            else:
+                action = self._continuous_action(action, device_checks)
+            dtype = vehicles.speed.dtype
+            acc, steering = commands(action, c, self.num_agents, dtype, self.bit_exact)
+            low, high = speed_limits(c, self.num_agents, dtype)
+            command = (acc, command_tangent(steering, self.bit_exact), low, high)
+        vehicles, exhaustive = self._simulate(vehicles, params, command)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state, params)
         components = reward_components(vehicles, self.controlled, params, c.lanes_count)
@@ -378,3 +444,8 @@ def _top_level() -> bool:
 def _raise_if_bad_action(config: EnvConfig, num_agents: int, bad, action) -> None:
     if np.any(bad):
         check_action(action, config, num_agents)
+
+
+def _raise_if_bad_continuous(config: EnvConfig, num_agents: int, bad, action) -> None:
+    if np.any(bad):
+        check_continuous_action(action, config, num_agents)

@@ -27,13 +27,19 @@ def heading_direction(heading: Array, exact: bool = False) -> Array:
 
 
 def clip_actions(
-    speed: Array, crashed: Array, steering: Array, acceleration: Array
+    speed: Array,
+    crashed: Array,
+    steering: Array,
+    acceleration: Array,
+    min_speed: Array | float = MIN_SPEED,
+    max_speed: Array | float = MAX_SPEED,
 ) -> tuple[Array, Array]:
-    """Crashed vehicles brake (a = -v) at zero steering; a is limited near MAX/MIN_SPEED.
+    """Crashed vehicles brake (a = -v) at zero steering; a is limited near the speed limits.
 
     Args:
         speed, steering, acceleration: (num_vehicles,) [m/s], [rad], [m/s2].
         crashed: (num_vehicles,) bool.
+        min_speed, max_speed: each vehicle's limits [m/s] (Vehicle.MIN_SPEED, MAX_SPEED).
 
     Returns:
         (steering, acceleration), (num_vehicles,) each.
@@ -43,11 +49,11 @@ def clip_actions(
     steering = jnp.where(crashed, 0.0, steering)
     acceleration = jnp.where(crashed, -1.0 * speed, acceleration)
     acceleration = jnp.where(
-        speed > MAX_SPEED,
-        jnp.minimum(acceleration, 1.0 * (MAX_SPEED - speed)),
+        speed > max_speed,
+        jnp.minimum(acceleration, 1.0 * (max_speed - speed)),
         jnp.where(
-            speed < MIN_SPEED,
-            jnp.maximum(acceleration, 1.0 * (MIN_SPEED - speed)),
+            speed < min_speed,
+            jnp.maximum(acceleration, 1.0 * (min_speed - speed)),
             acceleration,
         ),
     )
@@ -64,6 +70,7 @@ def step_kinematics(
     direction: Array,
     exact: bool = False,
     closest_lane: Callable[[Array, Array], Array] | None | bool = None,
+    speed_limits: tuple[Array, Array] | None = None,
 ) -> Vehicles:
     """One explicit-Euler step of every vehicle, then pending impacts and the lane update.
 
@@ -79,6 +86,8 @@ def step_kinematics(
         closest_lane: (position, heading) -> lane ids of a road network; None for the
             straight road of `lanes_count` lanes; False to leave the lane ids to the
             caller.
+        speed_limits: (min, max) speed [m/s] per vehicle, (num_vehicles,) each, or None for
+            Vehicle.MIN_SPEED and MAX_SPEED.
 
     Returns:
         The stepped vehicles (timer not included; see `step_timers`).
@@ -87,7 +96,10 @@ def step_kinematics(
     """
     v = vehicles
     # A crashed vehicle's zero steering angle has tangent 0.
-    tan_steering, acceleration = clip_actions(v.speed, v.crashed, tan_steering, acceleration)
+    limits = () if speed_limits is None else speed_limits
+    tan_steering, acceleration = clip_actions(
+        v.speed, v.crashed, tan_steering, acceleration, *limits
+    )
     if exact:
         beta = elementwise(lambda xp, t: xp.arctan(1 / 2 * t), tan_steering, exact=True)
         cos_course, sin_course = jnp.cos(v.heading + beta), jnp.sin(v.heading + beta)

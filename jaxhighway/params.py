@@ -45,6 +45,14 @@ class EnvConfig:
             has `ttc_bins` time bins; the Kinematics fields then hold their defaults).
         mixed_traffic: traffic other than IDMVehicle (`jaxhighway.behaviors`): every
             vehicle carries a behaviour row and its model is selected per row.
+        action_type: "DiscreteMetaAction" (MDP vehicles), "ContinuousAction" or
+            "DiscreteAction" (kinematic vehicles driven by acceleration and steering;
+            `jaxhighway.continuous_actions`).
+        acceleration_range, steering_range: [m/s2], [rad] the commands of actions -1 and 1.
+        speed_range: (min, max) speeds [m/s] of the controlled vehicles, or None
+            (Vehicle.MIN_SPEED, MAX_SPEED).
+        action_clip: actions are clipped to [-1, 1] first.
+        actions_per_axis: DiscreteAction's grid size per axis.
     """
 
     env_id: str
@@ -74,6 +82,12 @@ class EnvConfig:
     obs_type: str = "Kinematics"
     ttc_bins: int = 0
     mixed_traffic: bool = False
+    action_type: str = "DiscreteMetaAction"
+    acceleration_range: tuple[float, float] = (-5.0, 5.0)
+    steering_range: tuple[float, float] = (-np.pi / 4, np.pi / 4)
+    speed_range: tuple[float, float] | None = None
+    action_clip: bool = True
+    actions_per_axis: int = 3
 
     @property
     def single_observation_shape(self) -> tuple[int, ...]:
@@ -103,8 +117,29 @@ class EnvConfig:
         return 1 / self.simulation_frequency
 
     @property
+    def continuous_action(self) -> bool:
+        """The controlled vehicles are kinematic Vehicles (ContinuousAction, DiscreteAction)."""
+        return self.action_type != "DiscreteMetaAction"
+
+    @property
+    def action_size(self) -> int:
+        """ContinuousAction's vector length: 2 (acceleration, steering) or 1."""
+        return 2 if (self.lateral and self.longitudinal) else 1
+
+    @property
     def num_actions(self) -> int:
-        """Size of the DiscreteMetaAction space."""
+        """Size of the discrete action space (DiscreteMetaAction, DiscreteAction).
+
+        Raises:
+            ValueError: with ContinuousAction, whose actions are vectors.
+        """
+        if self.action_type == "ContinuousAction":
+            raise ValueError(
+                "ContinuousAction has no discrete actions: its actions are vectors of "
+                f"{self.action_size} numbers in [-1, 1] (env.action_shape)"
+            )
+        if self.action_type == "DiscreteAction":
+            return self.actions_per_axis**self.action_size
         return 5 if (self.lateral and self.longitudinal) else 3
 
     @property
@@ -313,6 +348,21 @@ def interface_fields(cfg: dict) -> dict:
         ttc_bins = time_bins(obs["horizon"], cfg["policy_frequency"])
         obs = KINEMATICS_DEFAULTS
     fr = obs["features_range"]
+    if act["type"] == "DiscreteMetaAction":
+        action = {"num_target_speeds": len(act["target_speeds"])}
+    else:
+        from jaxhighway.config import DISCRETE_META_DEFAULTS
+
+        speed_range = act["speed_range"]
+        action = {
+            "num_target_speeds": len(DISCRETE_META_DEFAULTS["target_speeds"]),
+            "action_type": act["type"],
+            "acceleration_range": tuple(act["acceleration_range"]),
+            "steering_range": tuple(act["steering_range"]),
+            "speed_range": None if speed_range is None else tuple(speed_range),
+            "action_clip": bool(act["clip"]),
+            "actions_per_axis": int(act.get("actions_per_axis", 3)),
+        }
     return dict(
         obs_type=obs_type,
         ttc_bins=ttc_bins,
@@ -321,7 +371,7 @@ def interface_fields(cfg: dict) -> dict:
         multi_agent_termination=cfg["multi_agent_termination"],
         lateral=bool(act["lateral"]),
         longitudinal=bool(act["longitudinal"]),
-        num_target_speeds=len(act["target_speeds"]),
+        **action,
         obs_features=tuple(obs["features"]),
         obs_vehicles_count=int(obs["vehicles_count"]),
         features_range=None
@@ -340,6 +390,14 @@ def action_config(cfg: dict) -> dict:
     """The (inner) action config of a resolved config."""
     act = cfg["action"]
     return act["action_config"] if act["type"] == "MultiAgentAction" else act
+
+
+def target_speeds(act: dict) -> list[float]:
+    """The MDP speed grid of an (inner) action config: its own, or MDPVehicle's default
+    where the controlled vehicles are not MDP vehicles (TimeToCollision still reads it)."""
+    from jaxhighway.config import DISCRETE_META_DEFAULTS
+
+    return act.get("target_speeds", DISCRETE_META_DEFAULTS["target_speeds"])
 
 
 def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
@@ -375,7 +433,7 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
         normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
         offroad_terminal=jnp.asarray(bool(cfg["offroad_terminal"])),
-        target_speeds=jnp.asarray(act["target_speeds"], f),
+        target_speeds=jnp.asarray(target_speeds(act), f),
         speed_limit=scalar(30.0),
         idm=idm_defaults(),
         mobil=mobil_defaults(),

@@ -17,13 +17,15 @@ def reward_components(
 ) -> dict[str, Array]:
     """highway-env's reward terms for each controlled vehicle, (num_agents,) each.
 
-    `right_lane_reward` uses the *target* lane (the MDP ego is a ControlledVehicle) and
-    `high_speed_reward` the forward speed v cos(h).
+    `right_lane_reward` uses the *target* lane of an MDP ego (a ControlledVehicle) and the
+    current lane of a kinematic one (no target lane: -1), and `high_speed_reward` the
+    forward speed v cos(h).
 
     Source: highway_env/envs/highway_env.py::HighwayEnv._rewards
     """
     v = vehicles
-    lane = v.target_lane_index[controlled]
+    target = v.target_lane_index[controlled]
+    lane = jnp.where(target >= 0, target, v.lane_index[controlled])
     forward_speed = v.speed[controlled] * jnp.cos(v.heading[controlled])
     lo, hi = params.reward_speed_range[0], params.reward_speed_range[1]
     scaled_speed = lmap(forward_speed, (lo, hi), (0, 1))

@@ -39,8 +39,10 @@ from jax import Array
 
 from jaxhighway.behaviors import IDM, class_id, host_behavior_row, stack_rows
 from jaxhighway.constants import LANE_WIDTH
+from jaxhighway.continuous_actions import as_kinematic_controlled
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams, near_split
+from jaxhighway.params import target_speeds as config_target_speeds
 from jaxhighway.scenarios.highway import spawn_layout
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
@@ -91,7 +93,7 @@ def _spawn_arrays(env: HighwayEnv, params: EnvParams, seed: int) -> dict[str, np
         raise ValueError(
             f"params.target_speeds has shape {ts.shape}, expected ({c.num_target_speeds},)"
         )
-    cfg_ts = np.asarray(act["target_speeds"], np.float64)
+    cfg_ts = np.asarray(config_target_speeds(act), np.float64)
     target_speeds = cfg_ts if np.array_equal(cfg_ts.astype(ts.dtype), ts) else ts.astype(np.float64)
     lane_id = int(_scalar("initial_lane_id", params.initial_lane_id))
     if not -1 <= lane_id < c.lanes_count:
@@ -240,7 +242,7 @@ def reset_from_highway_seed(
         behavior=s["behavior"],
     )
     state = EnvState(
-        vehicles=vehicles,
+        vehicles=as_kinematic_controlled(vehicles, c),
         time=jnp.zeros((), f),
         steps=jnp.zeros((), jnp.int32),
     )

@@ -84,6 +84,31 @@ SUITE = {
     },
     "highway-mixture": ("highway-v0", {"other_vehicles_mixture": EQUAL_MIXTURE}),
     "multi-agent-mixture": ("highway-v0", {**MULTI_AGENT, "other_vehicles_mixture": EQUAL_MIXTURE}),
+    # ContinuousAction / DiscreteAction: the controlled vehicles are kinematic Vehicles.
+    "highway-continuous": ("highway-v0", {"action": {"type": "ContinuousAction"}}),
+    "highway-continuous-limits": (
+        "highway-v0",
+        {
+            "action": {
+                "type": "ContinuousAction",
+                "speed_range": [15, 28],
+                "acceleration_range": [-6, 4],
+                "lateral": False,
+            }
+        },
+    ),  # fmt: skip
+    # 5 x 5 actions over [-5, 5] m/s2 x [-pi/4, pi/4] rad (the default ranges).
+    "highway-discrete-action": (
+        "highway-v0",
+        {"action": {"type": "DiscreteAction", "actions_per_axis": 5}},
+    ),
+    "multi-agent-continuous": (
+        "highway-v0",
+        {
+            **MULTI_AGENT,
+            "action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}},
+        },
+    ),  # fmt: skip
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),
@@ -205,8 +230,9 @@ def main(argv=None):
         "--policy",
         nargs="*",
         default=["random"],
-        choices=["random", "idle", "lanes"],
-        help="action sequences (each gives a row per config)",
+        choices=["random", "idle", "lanes", "gentle"],
+        help="action sequences (each gives a row per config; 'gentle': ContinuousAction "
+        "configs only)",
     )
     p.add_argument(
         "--until-truncated",

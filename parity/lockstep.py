@@ -16,21 +16,48 @@ from parity.state_translate import from_highway_env, state_from_highway_env
 Policy = Callable[[int, np.random.Generator], Any]
 
 
-def make_policy(name: str, num_agents: int, multi_agent: bool) -> Policy:
-    """Action sequence generator: "random", "idle" or "lanes" (scripted lane changes)."""
+def make_policy(
+    name: str, num_agents: int, multi_agent: bool, num_actions: int = 5, action_size: int = 0
+) -> Policy:
+    """Action sequence generator. Discrete actions (`num_actions` ids): "random", "idle"
+    (DiscreteMetaAction's IDLE, id 1) or "lanes" (scripted DiscreteMetaAction lane
+    changes). ContinuousAction (`action_size` > 0): "random" (uniform on [-1, 1] per
+    axis), "idle" (zeros), "gentle" (uniform acceleration, steering actions within
+    +-0.05: the vehicle stays on the road for a while) or "lanes" (a scripted weave:
+    steering pulses of +-0.1 and speed changes)."""
+    weave = ((0.0, 0.1), (0.0, -0.1), (0.5, 0.0), (0.0, 0.0), (0.0, -0.1), (0.0, 0.1),
+             (-0.5, 0.0), (0.0, 0.0))  # fmt: skip
     script = (0, 1, 1, 3, 2, 2, 1, 4, 0, 1)
 
-    def one(t: int, rng: np.random.Generator) -> np.ndarray:
+    def discrete(t: int, rng: np.random.Generator) -> np.ndarray:
         if name == "random":
-            return rng.integers(5, size=num_agents)
+            return rng.integers(num_actions, size=num_agents)
         if name == "idle":
             return np.ones(num_agents, np.int64)
         if name == "lanes":
             return np.array([script[(t + k) % len(script)] for k in range(num_agents)])
         raise ValueError(f"unknown policy {name!r}; allowed: 'random', 'idle', 'lanes'")
 
+    def continuous(t: int, rng: np.random.Generator) -> np.ndarray:
+        shape = (num_agents, action_size)
+        if name == "random":
+            return rng.uniform(-1, 1, shape)
+        if name == "idle":
+            return np.zeros(shape)
+        if name == "gentle":
+            a = rng.uniform(-1, 1, shape)
+            a[:, -1] *= 0.05 if action_size == 2 else 1.0
+            return a
+        if name == "lanes":
+            rows = [weave[(t + k) % len(weave)] for k in range(num_agents)]
+            return np.array(rows)[:, 2 - action_size :]
+        raise ValueError(f"unknown policy {name!r}; allowed: 'random', 'idle', 'gentle', 'lanes'")
+
     def policy(t, rng):
-        a = one(t, rng)
+        if action_size:
+            a = continuous(t, rng)
+            return tuple(a) if multi_agent else a[0]
+        a = discrete(t, rng)
         return tuple(int(x) for x in a) if multi_agent else int(a[0])
 
     return policy
@@ -103,7 +130,10 @@ def run_episode(
         mix_traffic(hw, config["other_vehicles_mixture"], seed)
     env, params, state = from_highway_env(hw, bit_exact=bit_exact)
     step_fn = _jitted_step(env)
-    act = make_policy(policy, env.num_agents, env.env_config.multi_agent_action)
+    c = env.env_config
+    continuous = c.action_type == "ContinuousAction"
+    num_actions, action_size = (0, c.action_size) if continuous else (c.num_actions, 0)
+    act = make_policy(policy, env.num_agents, c.multi_agent_action, num_actions, action_size)
     rng = np.random.default_rng(seed)
     key = jax.random.key(0)
     max_errors = {f: 0.0 for f in ("position", "heading", "speed", "obs", "reward")}

@@ -86,8 +86,12 @@ def vehicles_from_highway_env(
         heading=arr([v.heading for v in rows], f),
         speed=arr([v.speed for v in rows], f),
         lane_index=arr([lane(v.lane_index) for v in rows], jnp.int32),
-        target_lane_index=arr([lane(v.target_lane_index) for v in rows], jnp.int32),
-        target_speed=arr([v.target_speed for v in rows], f),
+        # A plain kinematic Vehicle (ContinuousAction, DiscreteAction) has no target.
+        target_lane_index=arr(
+            [lane(v.target_lane_index) if hasattr(v, "target_lane_index") else -1 for v in rows],
+            jnp.int32,
+        ),
+        target_speed=arr([getattr(v, "target_speed", 0.0) for v in rows], f),  # IDM's default
         speed_index=arr(
             [int(v.speed_index) if isinstance(v, MDPVehicle) else 0 for v in rows], jnp.int32
         ),

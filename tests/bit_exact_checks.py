@@ -115,6 +115,25 @@ def check_knife_edges() -> None:
         print(f"{env_id} {len(config)} keys, seed {seed}: {r.steps} steps bit-identical")
 
 
+# Kinematic controlled vehicles (ContinuousAction, DiscreteAction): the knife-edge behind a
+# crashed continuous ego (DIVERGENCES item 22), the stored speed-capped command, the grid.
+KINEMATIC_EGOS = [
+    ({**MULTI_AGENT, "action": {"type": "MultiAgentAction",
+                                "action_config": {"type": "ContinuousAction"}}}, "gentle", 1),
+    ({"action": {"type": "ContinuousAction", "speed_range": [15, 28], "lateral": False}},
+     "random", 0),
+    ({"action": {"type": "DiscreteAction", "actions_per_axis": 5}}, "random", 1),
+]  # fmt: skip
+
+
+def check_kinematic_egos() -> None:
+    for config, policy, seed in KINEMATIC_EGOS:
+        r = run_episode("highway-v0", config, seed, policy, bit_exact=True)
+        assert r.first_divergence is None, (config, seed, r.mismatches)
+        assert not any(r.max_errors.values()), (config, seed, r.max_errors)
+        print(f"{config['action']['type']} seed {seed}: {r.steps} steps bit-identical")
+
+
 def check_lane_kernels() -> None:
     from test_lanes import compare_lane_kernels
 
@@ -128,4 +147,5 @@ if __name__ == "__main__":
     check_replay_without_highway_env()
     check_vmap_matches_single()
     check_knife_edges()
+    check_kinematic_egos()
     print("ok")

@@ -182,7 +182,7 @@ def test_pettingzoo_crashed_agent_is_removed():
 # =========================================================================== highway-env config
 NON_DEFAULT = {
     "observation": {"type": "OccupancyGrid"},
-    "action": {"type": "ContinuousAction"},
+    "action": {"type": "ContinuousAction", "dynamical": True},  # BicycleVehicle: not yet
     "simulation_frequency": 10,
     "policy_frequency": 2,
     "other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle",
@@ -216,7 +216,7 @@ NON_DEFAULT = {
 # `env.config`; only jaxhighway.render and the Gymnasium env's render() read them).
 REFUSED = {
     "observation": "OccupancyGrid",
-    "action": "ContinuousAction",
+    "action": "dynamical",
     "manual_control": "manual_control",
 }
 

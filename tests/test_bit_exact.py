@@ -19,4 +19,6 @@ def test_bit_exact_checks_in_fma_free_process():
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
-    assert out.stdout.count("bit-identical") == 13
+    # lane kernels, the replay, vmap (3), KNIFE_EDGES (10) and KINEMATIC_EGOS (3); not
+    # imported here: bit_exact_checks turns jax_enable_x64 on at import
+    assert out.stdout.count("bit-identical") == 16

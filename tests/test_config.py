@@ -118,14 +118,20 @@ def test_unknown_features_name_the_allowed_ones():
     ({"observation": {"type": "OccupancyGrid"}}, ["OccupancyGrid", "Kinematics"]),
     ({"observation": {"type": "LidarObservation"}}, ["LidarObservation", "Kinematics"]),
     ({"observation": {"type": "GrayscaleObservation"}}, ["GrayscaleObservation", "Kinematics"]),
-    ({"action": {"type": "ContinuousAction"}}, ["ContinuousAction", "DiscreteMetaAction"]),
-    ({"action": {"type": "DiscreteAction"}}, ["DiscreteAction", "DiscreteMetaAction"]),
-    ({"action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}}},
-     ["ContinuousAction"]),
-], ids=["occupancy", "lidar", "grayscale", "continuous", "discrete",
-        "multi_continuous"])  # fmt: skip
+    ({"action": {"type": "ContinuousAction", "dynamical": True}}, ["dynamical", "BicycleVehicle"]),
+    ({"action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction",
+                                                               "dynamical": True}}},
+     ["BicycleVehicle"]),
+], ids=["occupancy", "lidar", "grayscale", "dynamical", "multi_dynamical"])  # fmt: skip
 def test_unsupported_features_and_types(config, fragments):
     _raises(NotImplementedError, config, *fragments)
+
+
+@pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0"])
+@pytest.mark.parametrize("kind", ["ContinuousAction", "DiscreteAction"])
+def test_kinematic_action_types_not_yet_on_road_networks(env_id, kind):
+    _raises(NotImplementedError, {"action": {"type": kind}}, kind, "DiscreteMetaAction",
+            env_id=env_id)  # fmt: skip
 
 
 # =========================================================================== actions

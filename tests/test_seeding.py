@@ -41,6 +41,13 @@ CONFIGS = {
         "highway-fast-v0",
         {"lanes_count": 1, "vehicles_count": 10, "controlled_vehicles": 3},
     ),
+    # Kinematic controlled vehicles: no target lane, target speed or speed index.
+    "continuous": ("highway-v0", {"action": {"type": "ContinuousAction"}}),
+    "discrete-action-multi-agent": (
+        "highway-v0",
+        {**H.MULTI_AGENT, "action": {"type": "MultiAgentAction",
+                                     "action_config": {"type": "DiscreteAction"}}},
+    ),  # fmt: skip
 }
 SEEDS = [*range(14), 123, 2024, 99_999, 2**31 - 1, 2**32 + 7, 2**64 + 12345]
 SWEEP_SEEDS = range(1000, 1200)

@@ -35,5 +35,16 @@ def as_multi_agent(config: dict[str, Any] | None) -> dict[str, Any]:
     return config
 
 
+def discrete_actions_only(env: Any, adapter: str) -> None:
+    """Raise NotImplementedError for a ContinuousAction env in an adapter of discrete
+    action spaces only."""
+    if env.env_config.action_type == "ContinuousAction":
+        raise NotImplementedError(
+            f"the {adapter} adapter takes discrete actions (DiscreteMetaAction, "
+            "DiscreteAction) so far; use the Gymnasium or gymnax adapter, or the env "
+            "itself, for ContinuousAction"
+        )
+
+
 def agent_names(num_agents: int) -> list[str]:
     return [f"agent_{i}" for i in range(num_agents)]

@@ -3,7 +3,8 @@
 out, `AutoresetMode.SAME_STEP`).
 
 Both use highway-env's spaces: Kinematics observations `Box(-inf, inf, (V, F), float32)`
-and `Discrete(5)` DiscreteMetaAction ids; with MultiAgentObservation/MultiAgentAction the
+and `Discrete(5)` DiscreteMetaAction ids (DiscreteAction: `Discrete(n)`; ContinuousAction:
+`Box(-1, 1, (2,) or (1,), float32)`); with MultiAgentObservation/MultiAgentAction the
 single env uses `Tuple` spaces of those, as highway-env does (reward and termination are
 then agent 0's and the episode's, again as highway-env).
 
@@ -32,6 +33,8 @@ def single_spaces(env: HighwayEnv) -> tuple[spaces.Space, spaces.Space]:
     c = env.env_config
     low, high = c.observation_bounds
     obs = spaces.Box(low, high, c.single_observation_shape, np.float32)
+    if c.action_type == "ContinuousAction":
+        return obs, spaces.Box(-1.0, 1.0, (c.action_size,), np.float32)
     return obs, spaces.Discrete(env.num_actions)
 
 
@@ -47,7 +50,20 @@ def _key_from(np_random: np.random.Generator) -> jax.Array:
     return jax.random.key(int(np_random.integers(2**31 - 1)))
 
 
-def _check_actions(action, shape: tuple[int, ...], n: int) -> np.ndarray:
+def _check_actions(action, shape: tuple[int, ...], env: HighwayEnv) -> np.ndarray:
+    """`action` as the array of `shape` the jax env takes (ids, or ContinuousAction's
+    vectors: then `shape` ends with the vector length); ValueError otherwise."""
+    c = env.env_config
+    if c.action_type == "ContinuousAction":
+        a = np.asarray(action)
+        if a.shape != shape and a.size == int(np.prod(shape)):
+            a = a.reshape(shape)
+        if a.shape != shape or not np.issubdtype(a.dtype, np.number):
+            raise ValueError(f"action {action!r}: expected numbers in [-1, 1] of shape {shape}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"action {action!r}: must be finite")
+        return a
+    n = env.num_actions
     a = np.asarray(action)
     if a.shape != shape and a.size == int(np.prod(shape)):
         a = a.reshape(shape)
@@ -57,7 +73,7 @@ def _check_actions(action, shape: tuple[int, ...], n: int) -> np.ndarray:
         else:
             raise ValueError(f"action {action!r}: expected integers of shape {shape}")
     if np.any((a < 0) | (a >= n)):
-        raise ValueError(f"action {action!r} out of range: DiscreteMetaAction ids are 0..{n - 1}")
+        raise ValueError(f"action {action!r} out of range: {c.action_type} ids are 0..{n - 1}")
     return a.astype(np.int32)
 
 
@@ -126,7 +142,7 @@ class JaxHighwayEnv(gym.Env):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
         shape = self.jax_env.action_shape
-        a = _check_actions(action, shape, self.jax_env.num_actions)
+        a = _check_actions(action, shape, self.jax_env)
         # Dynamics are deterministic: step_env ignores its key.
         obs, self._state, reward, terminated, truncated, info = self._step_fn(
             self._key, self._state, a, self.params
@@ -243,7 +259,8 @@ class JaxHighwayVectorEnv(VectorEnv):
     def step(self, actions):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        a = _check_actions(actions, (self.num_envs,), self.jax_env.num_actions)
+        shape = (self.num_envs, *self.single_action_space.shape)
+        a = _check_actions(actions, shape, self.jax_env)
         self._key, self._state, out, extra = self._step_fn(self._key, self._state, a, self.params)
         (obs, reward, terminated, truncated, done, final_obs), extra = jax.device_get((out, extra))
         infos = self._infos(extra)

@@ -106,8 +106,11 @@ class _GymnaxBase(Environment):
         low, high = self.env.env_config.observation_bounds
         return Box(low, high, self.env.observation_shape, jnp.float32)
 
-    def action_space(self, params: EnvParams | None = None) -> Discrete:
-        """DiscreteMetaAction ids (per agent with a multi-agent config)."""
+    def action_space(self, params: EnvParams | None = None) -> Discrete | Box:
+        """Discrete ids (DiscreteMetaAction, DiscreteAction), or ContinuousAction's
+        [-1, 1] vectors (`env.action_shape`); per agent with a multi-agent config."""
+        if self.env.env_config.action_type == "ContinuousAction":
+            return Box(-1.0, 1.0, self.env.action_shape, jnp.float32)
         return Discrete(self.env.num_actions)
 
     # `reset`/`step` call the env's own, which are jitted with XLA's CPU options at top

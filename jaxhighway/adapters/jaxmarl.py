@@ -42,7 +42,7 @@ import jax.numpy as jnp
 from jax import Array
 
 import jaxhighway
-from jaxhighway.adapters._common import as_multi_agent
+from jaxhighway.adapters._common import as_multi_agent, discrete_actions_only
 from jaxhighway.params import EnvParams
 from jaxhighway.types import EnvState
 
@@ -127,6 +127,7 @@ class JaxMARLHighway(MultiAgentEnv):
         final_observation: bool = False,
     ):
         env, default_params = jaxhighway.make(env_id, as_multi_agent(config))
+        discrete_actions_only(env, "JaxMARL")
         super().__init__(num_agents=env.num_agents)
         self.env = env
         self.env_id = env_id

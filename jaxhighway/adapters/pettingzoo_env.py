@@ -20,7 +20,13 @@ from gymnasium import spaces
 from pettingzoo import ParallelEnv
 
 import jaxhighway
-from jaxhighway.adapters._common import IDLE, agent_names, as_multi_agent, jitted
+from jaxhighway.adapters._common import (
+    IDLE,
+    agent_names,
+    as_multi_agent,
+    discrete_actions_only,
+    jitted,
+)
 from jaxhighway.adapters.gymnasium_env import _check_actions, _key_from, _no_render, single_spaces
 
 
@@ -42,6 +48,7 @@ class JaxHighwayParallelEnv(ParallelEnv):
         self.render_mode = None
         self.metadata = {**self.metadata, "name": f"jaxhighway_{env_id.replace('-', '_')}"}
         self.jax_env, self.params = jaxhighway.make(env_id, as_multi_agent(config))
+        discrete_actions_only(self.jax_env, "PettingZoo")
         self.config = self.jax_env.config
         self.possible_agents = agent_names(self.jax_env.num_agents)
         self.agents: list[str] = []
@@ -78,13 +85,12 @@ class JaxHighwayParallelEnv(ParallelEnv):
             raise RuntimeError("call reset() before step()")
         live = list(self.agents)
         a = np.full(self.jax_env.num_agents, IDLE, np.int32)  # removed agents idle
-        n = self.jax_env.num_actions
         for agent, act in actions.items():
             if agent not in self._index:
                 raise ValueError(f"unknown agent {agent!r}; agents: {self.possible_agents}")
             if agent in live:
                 try:
-                    a[self._index[agent]] = _check_actions(act, (), n)
+                    a[self._index[agent]] = _check_actions(act, (), self.jax_env)
                 except ValueError as e:
                     raise ValueError(f"{agent}: {e}") from None
         obs, self._state, reward, terminated, truncated, info = self._step_fn(

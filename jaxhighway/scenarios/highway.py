@@ -118,6 +118,7 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
 
 class HighwayScenario:
     observation_types = ("Kinematics", "TimeToCollision")
+    action_types = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
     traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"
     ids = ("highway-v0", "highway-fast-v0")
