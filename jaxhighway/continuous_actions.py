@@ -177,10 +177,12 @@ def check_continuous_action(action, config: EnvConfig, num_agents: int) -> None:
     """Raise ValueError unless `action` is a finite real array of an accepted shape
     (host-side, on concrete values)."""
     a = np.asarray(action)
-    shape = (num_agents, config.action_size) if config.multi_agent_action else (
-        config.action_size,)  # fmt: skip
-    accepted = {shape, (num_agents * config.action_size,)} if config.multi_agent_action else {
-        shape}  # fmt: skip
+    if config.multi_agent_action:
+        shape = (num_agents, config.action_size)
+        accepted = {shape, (num_agents * config.action_size,)}
+    else:
+        shape = (config.action_size,)
+        accepted = {shape}
     if a.shape not in accepted or not (np.issubdtype(a.dtype, np.number)):
         raise ValueError(
             f"action of shape {a.shape} and dtype {a.dtype} is not allowed; ContinuousAction "

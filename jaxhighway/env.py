@@ -121,12 +121,9 @@ class Env:
         """ContinuousAction's action as an array (shape checked statically); with
         `device_checks`, a host callback raises on a non-finite entry."""
         action = jnp.asarray(action)
-        try:
-            check_continuous_action(
-                np.zeros(action.shape, action.dtype), self.env_config, self.num_agents
-            )
-        except ValueError as e:
-            raise ValueError(str(e)) from None
+        # The shape and dtype are static: checked on zeros of them, also under a trace.
+        check_continuous_action(np.zeros(action.shape, action.dtype), self.env_config,
+                                self.num_agents)  # fmt: skip
         if device_checks:
             bad = functools.partial(_raise_if_bad_continuous, self.env_config, self.num_agents)
             jax.debug.callback(bad, jnp.any(~jnp.isfinite(action)), action)
