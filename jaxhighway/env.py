@@ -28,6 +28,7 @@ from jaxhighway.linear_vehicle import linear_steering_tangent
 from jaxhighway.mobil import idm_act
 from jaxhighway.neighbours import initial_order, neighbour_index, resort
 from jaxhighway.observations import observe_kinematics
+from jaxhighway.occupancy_grid import observe_occupancy_grid
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
 from jaxhighway.road import local_coordinates
@@ -200,8 +201,9 @@ class Env:
 class HighwayEnv(Env):
     """highway-v0 / highway-fast-v0 with K controlled MDP vehicles among IDM/MOBIL traffic.
 
-    - Observation: Kinematics, float32 (obs_vehicles, num_features), or
-      (num_agents, obs_vehicles, num_features) with MultiAgentObservation.
+    - Observation: Kinematics, float32 (obs_vehicles, num_features), TimeToCollision
+      (3, 3, T) or OccupancyGrid (num_features, nx, ny) (uint8 `as_image`), with an
+      agent axis first with MultiAgentObservation.
     - Action: DiscreteMetaAction ids, int () or (num_agents,) with MultiAgentAction
       (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER). Without MultiAgentAction
       the action drives the first controlled vehicle only and the others keep their
@@ -282,6 +284,10 @@ class HighwayEnv(Env):
                                    self.bit_exact)  # fmt: skip
 
             obs = jax.vmap(one)(observers)
+        elif c.obs_type == "OccupancyGrid":
+            obs = jax.vmap(observe_occupancy_grid, in_axes=(None, 0, None, None, None))(
+                state.vehicles, observers, c.occupancy_grid, c.lanes_count, self.bit_exact
+            )
         else:
             obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
                 state.vehicles, observers, c, self.bit_exact

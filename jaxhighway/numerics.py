@@ -206,3 +206,38 @@ def fma_contraction_off() -> bool:
     b = jnp.asarray([1 - u], jnp.float64)
     c = jnp.asarray([-1.0], jnp.float64)
     return float(jax.jit(lambda a, b, c: a * b + c)(a, b, c)[0]) == 0.0
+
+
+@functools.cache
+def numpy_matvec_rounding() -> str:
+    """How this machine's NumPy rounds a row of a 2 x 2 matrix-vector product `M @ p`
+    (OpenBLAS's `dgemv`, not `ddot`: the two may differ on one machine): "fma01" =
+    fma(m0, p0, m1 p1) (seen on AVX2 EPYCs), "fma10" = fma(m1, p1, m0 p0), or "plain" =
+    m0 p0 + m1 p1 rounded twice.
+
+    Probed as `numpy_dot_rounding`, on both rows of one product.
+    """
+    u = 2.0**-30
+    # Each row's product is inexact on one column: -2^-60 where that column is fused.
+    on_0 = np.array([[1 + u, 1.0], [1 + u, 1.0]]) @ np.array([1 - u, -1.0])
+    on_1 = np.array([[1.0, 1 + u], [1.0, 1 + u]]) @ np.array([-1.0, 1 - u])
+    fused_0, fused_1 = tuple(on_0 != 0.0), tuple(on_1 != 0.0)
+    if fused_0 == (True, True) and fused_1 == (False, False):
+        return "fma01"
+    if fused_0 == (False, False) and fused_1 == (True, True):
+        return "fma10"
+    if fused_0 == fused_1 == (False, False):
+        return "plain"
+    raise RuntimeError("this machine's 2 x 2 NumPy matmul rounds in an unknown way")
+
+
+def matvec2(m0: Array, m1: Array, p0: Array, p1: Array, exact: bool = False) -> Array:
+    """One row (m0, m1) of a 2 x 2 `np.array(M) @ p`, m0 p0 + m1 p1; with `exact`,
+    rounded as this machine's NumPy matmul rounds it (`numpy_matvec_rounding`)."""
+    if exact:
+        mode = numpy_matvec_rounding()
+        if mode == "fma01":
+            return fma(m0, p0, m1 * p1)
+        if mode == "fma10":
+            return fma(m1, p1, m0 * p0)
+    return m0 * p0 + m1 * p1

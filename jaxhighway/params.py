@@ -18,6 +18,51 @@ from jaxhighway.utils import float_dtype
 
 
 @dataclasses.dataclass(frozen=True)
+class OccupancyGridConfig:
+    """The OccupancyGrid observation's options (static), resolved from highway-env's keys.
+
+    Attributes:
+        features: layer names, in layer order: vehicle features of `Vehicle.to_dict`
+            (`presence`, `x`, `y`, `vx`, `vy`, `heading`, `cos_h`, `sin_h`, `cos_d`,
+            `sin_d`, `long_off`, `lat_off`, `ang_off`) or `on_road`.
+        grid_size: ((x_min, x_max), (y_min, y_max)) [m], the grid's extent around the
+            observer (along its own axes with `align_to_vehicle_axes`).
+        grid_step: (step_x, step_y) [m], the cell size.
+        features_range: ((name, lo, hi), ...): the features mapped from [lo, hi] to
+            [-1, 1], as resolved (highway-env's default: vx and vy in [-80, 80] m/s).
+        align_to_vehicle_axes: the cells are in the observer's frame (rotated by its
+            heading) instead of the world's.
+        clip: values clipped to [-1, 1].
+        as_image: uint8 in [0, 255] (v -> (v + 1) / 2 * 255, truncated) instead of float32.
+    """
+
+    features: tuple[str, ...]
+    grid_size: tuple[tuple[float, float], tuple[float, float]]
+    grid_step: tuple[float, float]
+    features_range: tuple[tuple[str, float, float], ...]
+    align_to_vehicle_axes: bool = False
+    clip: bool = True
+    as_image: bool = False
+
+    @property
+    def cells(self) -> tuple[int, int]:
+        """(nx, ny) = floor((max - min) / step) per axis, as highway-env sizes its grid."""
+        size = np.asarray(self.grid_size, np.float64)
+        step = np.asarray(self.grid_step, np.float64)
+        return tuple(int(n) for n in np.floor((size[:, 1] - size[:, 0]) / step))
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(num_features, nx, ny)."""
+        return (len(self.features), *self.cells)
+
+    @property
+    def ranges(self) -> dict[str, tuple[float, float]]:
+        """`features_range` as a dict {name: (lo, hi)}."""
+        return {name: (lo, hi) for name, lo, hi in self.features_range}
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvConfig:
     """Static configuration: everything that sets a shape or Python control flow.
 
@@ -41,8 +86,10 @@ class EnvConfig:
             (road networks: first); None for the highway's interleaved spawn order.
         observer_x_lane: ExitObservation's lane: the observer's row holds its s on this
             lane (global lane id) instead of its x; -1 for Kinematics.
-        obs_type: "Kinematics" (also ExitObservation) or "TimeToCollision" (whose grid
-            has `ttc_bins` time bins; the Kinematics fields then hold their defaults).
+        obs_type: "Kinematics" (also ExitObservation), "TimeToCollision" (whose grid
+            has `ttc_bins` time bins) or "OccupancyGrid" (options in `occupancy_grid`);
+            for the last two the Kinematics fields hold their defaults.
+        occupancy_grid: the OccupancyGrid options, None for the other types.
         mixed_traffic: traffic other than IDMVehicle (`jaxhighway.behaviors`): every
             vehicle carries a behaviour row and its model is selected per row.
         action_type: "DiscreteMetaAction" (MDP vehicles), "ContinuousAction" or
@@ -81,6 +128,7 @@ class EnvConfig:
     observer_x_lane: int = -1
     obs_type: str = "Kinematics"
     ttc_bins: int = 0
+    occupancy_grid: OccupancyGridConfig | None = None
     mixed_traffic: bool = False
     action_type: str = "DiscreteMetaAction"
     acceleration_range: tuple[float, float] = (-5.0, 5.0)
@@ -94,12 +142,27 @@ class EnvConfig:
         """One agent's observation shape."""
         if self.obs_type == "TimeToCollision":
             return (3, 3, self.ttc_bins)
+        if self.obs_type == "OccupancyGrid":
+            return self.occupancy_grid.shape
         return (self.obs_vehicles_count, len(self.obs_features))
 
     @property
     def observation_bounds(self) -> tuple[float, float]:
-        """highway-env's observation space bounds (Kinematics: unbounded, as its Box)."""
-        return (0.0, 1.0) if self.obs_type == "TimeToCollision" else (-float("inf"), float("inf"))
+        """highway-env's observation space bounds (Kinematics and OccupancyGrid:
+        unbounded, as their Boxes; TimeToCollision [0, 1]; OccupancyGrid `as_image`
+        [0, 255])."""
+        if self.obs_type == "TimeToCollision":
+            return (0.0, 1.0)
+        if self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image:
+            return (0.0, 255.0)
+        return (-float("inf"), float("inf"))
+
+    @property
+    def observation_dtype(self) -> np.dtype:
+        """The observation's dtype, highway-env's: float32, or uint8 for an OccupancyGrid
+        `as_image`."""
+        image = self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image
+        return np.dtype(np.uint8 if image else np.float32)
 
     @property
     def num_vehicles(self) -> int:
@@ -339,13 +402,18 @@ def interface_fields(cfg: dict) -> dict:
     act = cfg["action"]
     multi_act = act["type"] == "MultiAgentAction"
     act = act["action_config"] if multi_act else act
-    obs_type = "TimeToCollision" if obs["type"] == "TimeToCollision" else "Kinematics"
+    obs_type = obs["type"] if obs["type"] in ("TimeToCollision", "OccupancyGrid") else "Kinematics"
     ttc_bins = 0
+    grid = None
     if obs_type == "TimeToCollision":
-        from jaxhighway.config import KINEMATICS_DEFAULTS
         from jaxhighway.time_to_collision import time_bins
 
         ttc_bins = time_bins(obs["horizon"], cfg["policy_frequency"])
+    if obs_type == "OccupancyGrid":
+        grid = occupancy_grid_config(obs)
+    if obs_type != "Kinematics":
+        from jaxhighway.config import KINEMATICS_DEFAULTS
+
         obs = KINEMATICS_DEFAULTS
     fr = obs["features_range"]
     if act["type"] == "DiscreteMetaAction":
@@ -366,6 +434,7 @@ def interface_fields(cfg: dict) -> dict:
     return dict(
         obs_type=obs_type,
         ttc_bins=ttc_bins,
+        occupancy_grid=grid,
         multi_agent_action=multi_act,
         multi_agent_observation=multi_obs,
         multi_agent_termination=cfg["multi_agent_termination"],
@@ -383,6 +452,21 @@ def interface_fields(cfg: dict) -> dict:
         see_behind=bool(obs["see_behind"]),
         observe_intentions=bool(obs["observe_intentions"]),
         include_obstacles=bool(obs["include_obstacles"]),
+    )
+
+
+def occupancy_grid_config(obs: dict) -> OccupancyGridConfig:
+    """The static options of a resolved OccupancyGrid observation config."""
+    return OccupancyGridConfig(
+        features=tuple(obs["features"]),
+        grid_size=tuple((float(lo), float(hi)) for lo, hi in obs["grid_size"]),
+        grid_step=tuple(float(v) for v in obs["grid_step"]),
+        features_range=tuple(
+            (k, float(v[0]), float(v[1])) for k, v in obs["features_range"].items()
+        ),
+        align_to_vehicle_axes=bool(obs["align_to_vehicle_axes"]),
+        clip=bool(obs["clip"]),
+        as_image=bool(obs["as_image"]),
     )
 
 

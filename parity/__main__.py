@@ -73,6 +73,51 @@ SUITE = {
             },
         },
     ),  # fmt: skip
+    # The OccupancyGrid observation: highway-env's default grid (presence, vx, vy, on_road;
+    # 11 x 11 cells of 5 m), single- and multi-agent; its documented example (7 vehicle
+    # features, x/y normalised and mapped back); a grid in the observer's axes as uint8.
+    "highway-occupancy": ("highway-v0", {"observation": {"type": "OccupancyGrid"}}),
+    "multi-agent-occupancy": (
+        "highway-v0",
+        {
+            **MULTI_AGENT,
+            "observation": {
+                "type": "MultiAgentObservation",
+                "observation_config": {"type": "OccupancyGrid"},
+            },
+        },
+    ),  # fmt: skip
+    "highway-fast-occupancy": (
+        "highway-fast-v0",
+        {
+            "observation": {
+                "type": "OccupancyGrid",
+                "vehicles_count": 15,
+                "features": ["presence", "x", "y", "vx", "vy", "cos_h", "sin_h"],
+                "features_range": {
+                    "x": [-100, 100],
+                    "y": [-100, 100],
+                    "vx": [-20, 20],
+                    "vy": [-20, 20],
+                },
+                "grid_size": [[-27.5, 27.5], [-27.5, 27.5]],
+                "grid_step": [5, 5],
+            }
+        },
+    ),  # fmt: skip
+    "highway-fast-occupancy-aligned": (
+        "highway-fast-v0",
+        {
+            "observation": {
+                "type": "OccupancyGrid",
+                "features": ["presence", "on_road", "vx"],
+                "grid_size": [[-18, 18], [-18, 18]],
+                "grid_step": [3, 3],
+                "align_to_vehicle_axes": True,
+                "as_image": True,
+            }
+        },
+    ),  # fmt: skip
     # Traffic behaviour models (jaxhighway.behaviors), each on highway-v0, and a mixture of
     # the four (highway-env's traffic remixed after its reset, parity.mixed_traffic).
     **{

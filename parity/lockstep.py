@@ -148,7 +148,8 @@ def run_episode(
         errors, over, mismatches = compare_vehicles(
             t, state.vehicles, state_from_highway_env(hw).vehicles, atol_position
         )
-        obs_err = float(np.max(np.abs(np.asarray(obs) - np.asarray(obs_h))))
+        # In float64: uint8 observations (OccupancyGrid as_image) would wrap around.
+        obs_err = float(np.max(np.abs(np.asarray(obs, np.float64) - np.asarray(obs_h, np.float64))))
         reward0 = float(np.asarray(reward).reshape(-1)[0])
         terminated0 = bool(np.asarray(terminated).reshape(-1)[0])
         truncated0 = bool(np.asarray(truncated).reshape(-1)[0])

@@ -115,7 +115,7 @@ def test_unknown_features_name_the_allowed_ones():
 
 
 @pytest.mark.parametrize("config,fragments", [
-    ({"observation": {"type": "OccupancyGrid"}}, ["OccupancyGrid", "Kinematics"]),
+    ({"observation": {"type": "OccupancyGrid", "absolute": True}}, ["OccupancyGrid", "absolute"]),
     ({"observation": {"type": "LidarObservation"}}, ["LidarObservation", "Kinematics"]),
     ({"observation": {"type": "GrayscaleObservation"}}, ["GrayscaleObservation", "Kinematics"]),
     ({"action": {"type": "ContinuousAction", "dynamical": True}}, ["dynamical", "BicycleVehicle"]),

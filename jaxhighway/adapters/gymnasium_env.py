@@ -32,7 +32,7 @@ def single_spaces(env: HighwayEnv) -> tuple[spaces.Space, spaces.Space]:
     """highway-env's observation and action spaces for one controlled vehicle."""
     c = env.env_config
     low, high = c.observation_bounds
-    obs = spaces.Box(low, high, c.single_observation_shape, np.float32)
+    obs = spaces.Box(low, high, c.single_observation_shape, c.observation_dtype)
     if c.action_type == "ContinuousAction":
         return obs, spaces.Box(-1.0, 1.0, (c.action_size,), np.float32)
     return obs, spaces.Discrete(env.num_actions)
@@ -89,7 +89,8 @@ class JaxHighwayEnv(gym.Env):
             controlled vehicle 0, highway-env's look).
 
     `reset(seed=s)` draws the episode from `jax.random.key(s)`: the same seed gives the same
-    episode. Observations are float32 NumPy arrays; actions are ints or NumPy ints.
+    episode. Observations are float32 NumPy arrays (uint8 for an OccupancyGrid `as_image`,
+    as highway-env's); actions are ints or NumPy ints.
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 15}
@@ -119,7 +120,7 @@ class JaxHighwayEnv(gym.Env):
         self._state = None
 
     def _obs(self, obs) -> np.ndarray | tuple:
-        obs = np.asarray(obs, np.float32)
+        obs = np.asarray(obs, self.jax_env.env_config.observation_dtype)
         return tuple(obs) if self._multi_obs else obs
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
@@ -229,6 +230,7 @@ class JaxHighwayVectorEnv(VectorEnv):
         self.config = self.jax_env.config
         self.num_envs = int(num_envs)
         self.single_observation_space, self.single_action_space = single_spaces(self.jax_env)
+        self._obs_dtype = self.jax_env.env_config.observation_dtype
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         if self.jax_env not in _BATCHED:
@@ -254,7 +256,7 @@ class JaxHighwayVectorEnv(VectorEnv):
             self._key, sub = jax.random.split(self._key)
             keys = jax.random.split(sub, self.num_envs)
         obs, self._state = self._reset_fn(keys, self.params)
-        return np.asarray(obs, np.float32), {}
+        return np.asarray(obs, self._obs_dtype), {}
 
     def step(self, actions):
         if self._state is None:
@@ -267,11 +269,11 @@ class JaxHighwayVectorEnv(VectorEnv):
         if done.any():
             final = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
-                final[i] = np.asarray(final_obs[i], np.float32)
+                final[i] = np.asarray(final_obs[i], self._obs_dtype)
             infos["final_obs"], infos["_final_obs"] = final, done
             infos["final_info"], infos["_final_info"] = self._infos(extra, done), done
         return (
-            np.asarray(obs, np.float32),
+            np.asarray(obs, self._obs_dtype),
             np.asarray(reward, np.float64),
             np.asarray(terminated, bool),
             np.asarray(truncated, bool),

@@ -102,9 +102,11 @@ class _GymnaxBase(Environment):
 
     def observation_space(self, params: EnvParams | None = None) -> Box:
         """The observation, with an agent axis first in multi-agent mode; bounded as
-        highway-env declares it (Kinematics: unbounded; TimeToCollision: [0, 1])."""
-        low, high = self.env.env_config.observation_bounds
-        return Box(low, high, self.env.observation_shape, jnp.float32)
+        highway-env declares it (Kinematics, OccupancyGrid: unbounded; TimeToCollision:
+        [0, 1]; an OccupancyGrid `as_image`: uint8 [0, 255])."""
+        c = self.env.env_config
+        low, high = c.observation_bounds
+        return Box(low, high, self.env.observation_shape, jnp.dtype(c.observation_dtype))
 
     def action_space(self, params: EnvParams | None = None) -> Discrete | Box:
         """Discrete ids (DiscreteMetaAction, DiscreteAction), or ContinuousAction's

@@ -142,7 +142,8 @@ class JaxMARLHighway(MultiAgentEnv):
         # highway-env's bounds (its Kinematics Box is unbounded: normalised features may
         # exceed 1).
         low, high = c.observation_bounds
-        self.observation_spaces = {a: Box(low, high, self.obs_shape, jnp.float32)
+        dtype = jnp.dtype(c.observation_dtype)
+        self.observation_spaces = {a: Box(low, high, self.obs_shape, dtype)
                                    for a in self.agents}  # fmt: skip
         self.action_spaces = {a: Discrete(self.num_actions) for a in self.agents}
 
@@ -213,12 +214,12 @@ class JaxMARLHighway(MultiAgentEnv):
 
     # ------------------------------------------------------------------ MAPPO world state
     def get_world_state(self, state: EnvState) -> Array:
-        """(K, K * V * F): all agents' flat observations concatenated in agent order, the
-        same row for every agent, as MAPPO's `MPEWorldStateWrapper` builds it."""
+        """(K, K * D): all agents' flat observations (D values each) concatenated in agent
+        order, the same row for every agent, as MAPPO's `MPEWorldStateWrapper` builds it."""
         flat = self.env.observe(state, self.params).reshape(-1)
         return jnp.broadcast_to(flat, (self.num_agents, flat.shape[0]))
 
     def world_state_size(self) -> int:
         """Length of a world-state row (a method, as in JaxMARL's MAPPO wrappers)."""
         c = self.env.env_config
-        return self.num_agents * c.obs_vehicles_count * len(c.obs_features)
+        return self.num_agents * math.prod(c.single_observation_shape)

@@ -76,7 +76,7 @@ class JaxHighwayParallelEnv(ParallelEnv):
             self._key = _key_from(self._np_random)
         self._key, key = jax.random.split(self._key)
         obs, self._state = self._reset_fn(key, self.params)
-        obs = np.asarray(obs, np.float32)
+        obs = np.asarray(obs, self.jax_env.env_config.observation_dtype)
         self.agents = list(self.possible_agents)
         return {a: obs[i] for i, a in enumerate(self.agents)}, {a: {} for a in self.agents}
 
@@ -99,7 +99,7 @@ class JaxHighwayParallelEnv(ParallelEnv):
         obs, reward, terminated, truncated, info = jax.device_get(
             (obs, reward, terminated, truncated, info)
         )
-        obs = np.asarray(obs, np.float32)
+        obs = np.asarray(obs, self.jax_env.env_config.observation_dtype)
         ids = [self._index[agent] for agent in live]
         infos = {
             agent: {

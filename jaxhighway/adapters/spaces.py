@@ -42,7 +42,11 @@ class Box:
         self.dtype = dtype
 
     def sample(self, key: Array) -> Array:
-        """Uniform within finite bounds, standard normal where a bound is infinite."""
+        """Uniform within finite bounds, standard normal where a bound is infinite (integer
+        dtypes: uniform integers in [low, high])."""
+        if jnp.issubdtype(self.dtype, jnp.integer):
+            high = jnp.asarray(self.high, jnp.int32) + 1
+            return jax.random.randint(key, self.shape, self.low, high).astype(self.dtype)
         low, high = jnp.asarray(self.low), jnp.asarray(self.high)
         finite = jnp.isfinite(low) & jnp.isfinite(high)
         k1, k2 = jax.random.split(key)
