@@ -63,6 +63,10 @@ OCCUPANCY_GRID_CLASS_DEFAULTS = {
 # Kinematics keys that highway-env's OccupancyGridObservation takes through **kwargs and
 # ignores (its documented example config passes vehicles_count): accepted, no effect.
 OCCUPANCY_GRID_IGNORED = tuple(k for k in KINEMATICS_DEFAULTS if k not in OCCUPANCY_GRID_DEFAULTS)
+# LidarObservation's keys (highway_env/envs/common/observation.py); its **kwargs swallow
+# the same Kinematics keys as OccupancyGrid's.
+LIDAR_DEFAULTS = {"type": "LidarObservation", "cells": 16, "maximum_range": 60, "normalize": True}
+MAX_LIDAR_CELLS = 2**12
 # Bounds that keep the arrays finite: cells per layer, layers, and waypoints per lane of
 # the on_road layer (2 x 100 m / min(grid_step)).
 MAX_GRID_CELLS = 2**20
@@ -395,6 +399,17 @@ def _resolve_occupancy_grid(inner: dict) -> dict:
     return cfg
 
 
+def _resolve_lidar(inner: dict) -> dict:
+    where = "observation"
+    ignored = {k: 0 for k in KINEMATICS_DEFAULTS if k not in LIDAR_DEFAULTS}
+    _check_keys(inner, {**LIDAR_DEFAULTS, **ignored}, where)
+    cfg = {**copy.deepcopy(LIDAR_DEFAULTS), **inner}
+    cfg["cells"] = _int(cfg, "cells", 1, MAX_LIDAR_CELLS, where)
+    cfg["maximum_range"] = _real(cfg, "maximum_range", positive=True, where=where)
+    cfg["normalize"] = _bool(cfg, "normalize", where)
+    return cfg
+
+
 # --------------------------------------------------------------------------- action
 def _resolve_discrete_meta(inner: dict) -> dict:
     where = "action"
@@ -462,6 +477,7 @@ OBSERVATION_TYPES = {
     "ExitObservation": _resolve_kinematics,
     "TimeToCollision": _resolve_ttc,
     "OccupancyGrid": _resolve_occupancy_grid,
+    "LidarObservation": _resolve_lidar,
 }
 ACTION_TYPES = {
     "DiscreteMetaAction": _resolve_discrete_meta,

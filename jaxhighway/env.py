@@ -24,6 +24,7 @@ from jaxhighway.continuous_actions import (
 from jaxhighway.continuous_actions import steering_tangent as command_tangent
 from jaxhighway.controller import speed_control, steering_tangent
 from jaxhighway.kinematics import heading_direction, step_kinematics
+from jaxhighway.lidar import observe_lidar
 from jaxhighway.linear_vehicle import linear_steering_tangent
 from jaxhighway.mobil import idm_act
 from jaxhighway.neighbours import initial_order, neighbour_index, resort
@@ -202,7 +203,8 @@ class HighwayEnv(Env):
     """highway-v0 / highway-fast-v0 with K controlled MDP vehicles among IDM/MOBIL traffic.
 
     - Observation: Kinematics, float32 (obs_vehicles, num_features), TimeToCollision
-      (3, 3, T) or OccupancyGrid (num_features, nx, ny) (uint8 `as_image`), with an
+      (3, 3, T), OccupancyGrid (num_features, nx, ny) (uint8 `as_image`) or
+      LidarObservation (cells, 2), with an
       agent axis first with MultiAgentObservation.
     - Action: DiscreteMetaAction ids, int () or (num_agents,) with MultiAgentAction
       (0 LANE_LEFT, 1 IDLE, 2 LANE_RIGHT, 3 FASTER, 4 SLOWER). Without MultiAgentAction
@@ -288,6 +290,11 @@ class HighwayEnv(Env):
             obs = jax.vmap(observe_occupancy_grid, in_axes=(None, 0, None, None, None))(
                 state.vehicles, observers, c.occupancy_grid, c.lanes_count, self.bit_exact
             )
+        elif c.obs_type == "LidarObservation":
+            obs = jax.vmap(observe_lidar, in_axes=(None, 0, None, None, None, None))(
+                state.vehicles, observers, c.lidar_cells, c.lidar_range, c.lidar_normalize,
+                self.bit_exact,
+            )  # fmt: skip
         else:
             obs = jax.vmap(observe_kinematics, in_axes=(None, 0, None, None))(
                 state.vehicles, observers, c, self.bit_exact

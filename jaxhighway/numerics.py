@@ -241,3 +241,35 @@ def matvec2(m0: Array, m1: Array, p0: Array, p1: Array, exact: bool = False) -> 
         if mode == "fma10":
             return fma(m1, p1, m0 * p0)
     return m0 * p0 + m1 * p1
+
+
+@functools.cache
+def numpy_matmul_rounding() -> str:
+    """How this machine's NumPy rounds an entry of a small matrix-matrix product (2 x 2
+    @ 2 x 4, OpenBLAS's `dgemm`, as `utils.rect_corners` computes): "plain" (m0 p0 + m1 p1
+    rounded twice, seen on AVX2 EPYCs), "fma01" = fma(m0, p0, m1 p1) or "fma10" =
+    fma(m1, p1, m0 p0). Probed as `numpy_matvec_rounding`."""
+    u = 2.0**-30
+    ones = np.ones((2, 4))
+    on_0 = np.array([[1 + u, 1.0], [1 + u, 1.0]]) @ np.array([[1 - u] * 4, [-1.0] * 4])
+    on_1 = np.array([[1.0, 1 + u], [1.0, 1 + u]]) @ np.array([[-1.0] * 4, [1 - u] * 4])
+    fused_0, fused_1 = bool((on_0 != 0).all()), bool((on_1 != 0).all())
+    if (on_0 == 0).all() and (on_1 == 0).all():
+        return "plain"
+    if fused_0 and (on_1 == 0 * ones).all():
+        return "fma01"
+    if fused_1 and (on_0 == 0 * ones).all():
+        return "fma10"
+    raise RuntimeError("this machine's small NumPy matmul rounds in an unknown way")
+
+
+def matmul2(m0: Array, m1: Array, p0: Array, p1: Array, exact: bool = False) -> Array:
+    """An entry m0 p0 + m1 p1 of a small NumPy matrix-matrix product; with `exact`,
+    rounded as this machine's NumPy rounds it (`numpy_matmul_rounding`)."""
+    if exact:
+        mode = numpy_matmul_rounding()
+        if mode == "fma01":
+            return fma(m0, p0, m1 * p1)
+        if mode == "fma10":
+            return fma(m1, p1, m0 * p0)
+    return m0 * p0 + m1 * p1

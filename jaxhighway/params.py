@@ -88,7 +88,8 @@ class EnvConfig:
             lane (global lane id) instead of its x; -1 for Kinematics.
         obs_type: "Kinematics" (also ExitObservation), "TimeToCollision" (whose grid
             has `ttc_bins` time bins) or "OccupancyGrid" (options in `occupancy_grid`);
-            for the last two the Kinematics fields hold their defaults.
+            "LidarObservation" (`lidar_cells`, `lidar_range`, `lidar_normalize`); for
+            the last three the Kinematics fields hold their defaults.
         occupancy_grid: the OccupancyGrid options, None for the other types.
         mixed_traffic: traffic other than IDMVehicle (`jaxhighway.behaviors`): every
             vehicle carries a behaviour row and its model is selected per row.
@@ -129,6 +130,9 @@ class EnvConfig:
     obs_type: str = "Kinematics"
     ttc_bins: int = 0
     occupancy_grid: OccupancyGridConfig | None = None
+    lidar_cells: int = 16
+    lidar_range: float = 60.0
+    lidar_normalize: bool = True
     mixed_traffic: bool = False
     action_type: str = "DiscreteMetaAction"
     acceleration_range: tuple[float, float] = (-5.0, 5.0)
@@ -144,17 +148,23 @@ class EnvConfig:
             return (3, 3, self.ttc_bins)
         if self.obs_type == "OccupancyGrid":
             return self.occupancy_grid.shape
+        if self.obs_type == "LidarObservation":
+            return (self.lidar_cells, 2)
         return (self.obs_vehicles_count, len(self.obs_features))
 
     @property
     def observation_bounds(self) -> tuple[float, float]:
         """highway-env's observation space bounds (Kinematics and OccupancyGrid:
         unbounded, as their Boxes; TimeToCollision [0, 1]; OccupancyGrid `as_image`
-        [0, 255])."""
+        [0, 255]; LidarObservation [-1, 1], or +-maximum_range without `normalize`: the
+        relative speeds may exceed it, as in highway-env)."""
         if self.obs_type == "TimeToCollision":
             return (0.0, 1.0)
         if self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image:
             return (0.0, 255.0)
+        if self.obs_type == "LidarObservation":
+            high = 1.0 if self.lidar_normalize else self.lidar_range
+            return (-high, high)
         return (-float("inf"), float("inf"))
 
     @property
@@ -402,7 +412,8 @@ def interface_fields(cfg: dict) -> dict:
     act = cfg["action"]
     multi_act = act["type"] == "MultiAgentAction"
     act = act["action_config"] if multi_act else act
-    obs_type = obs["type"] if obs["type"] in ("TimeToCollision", "OccupancyGrid") else "Kinematics"
+    typed = ("TimeToCollision", "OccupancyGrid", "LidarObservation")
+    obs_type = obs["type"] if obs["type"] in typed else "Kinematics"
     ttc_bins = 0
     grid = None
     if obs_type == "TimeToCollision":
@@ -411,6 +422,10 @@ def interface_fields(cfg: dict) -> dict:
         ttc_bins = time_bins(obs["horizon"], cfg["policy_frequency"])
     if obs_type == "OccupancyGrid":
         grid = occupancy_grid_config(obs)
+    lidar = {}
+    if obs_type == "LidarObservation":
+        lidar = dict(lidar_cells=int(obs["cells"]), lidar_range=float(obs["maximum_range"]),
+                     lidar_normalize=bool(obs["normalize"]))  # fmt: skip
     if obs_type != "Kinematics":
         from jaxhighway.config import KINEMATICS_DEFAULTS
 
@@ -435,6 +450,7 @@ def interface_fields(cfg: dict) -> dict:
         obs_type=obs_type,
         ttc_bins=ttc_bins,
         occupancy_grid=grid,
+        **lidar,
         multi_agent_action=multi_act,
         multi_agent_observation=multi_obs,
         multi_agent_termination=cfg["multi_agent_termination"],

@@ -118,6 +118,29 @@ SUITE = {
             }
         },
     ),  # fmt: skip
+    # LidarObservation: 16 sectors of 60 m, single- and multi-agent; 32 unnormalised ones.
+    "highway-lidar": ("highway-v0", {"observation": {"type": "LidarObservation"}}),
+    "multi-agent-lidar": (
+        "highway-v0",
+        {
+            **MULTI_AGENT,
+            "observation": {
+                "type": "MultiAgentObservation",
+                "observation_config": {"type": "LidarObservation"},
+            },
+        },
+    ),  # fmt: skip
+    "highway-fast-lidar": (
+        "highway-fast-v0",
+        {
+            "observation": {
+                "type": "LidarObservation",
+                "cells": 32,
+                "maximum_range": 40,
+                "normalize": False,
+            }
+        },
+    ),  # fmt: skip
     # Traffic behaviour models (jaxhighway.behaviors), each on highway-v0, and a mixture of
     # the four (highway-env's traffic remixed after its reset, parity.mixed_traffic).
     **{

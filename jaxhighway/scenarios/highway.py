@@ -117,7 +117,7 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
 
 
 class HighwayScenario:
-    observation_types = ("Kinematics", "TimeToCollision", "OccupancyGrid")
+    observation_types = ("Kinematics", "TimeToCollision", "OccupancyGrid", "LidarObservation")
     action_types = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
     traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"
