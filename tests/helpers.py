@@ -20,10 +20,20 @@ from collections.abc import Callable, Iterator
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 import jaxhighway
 
 LANE = ("0", "1")  # highway-env's single road segment
+
+
+def slow_except(cases: list, keep: set[int]) -> list:
+    """Parametrize `cases` with those at the indices in `keep` in the default suite and
+    the others under `-m slow` (the default suite's time budget: a few lock-step episodes
+    per id by default, every case in the slow run)."""
+    return [c if i in keep else pytest.param(*(c if isinstance(c, tuple) else (c,)),
+                                             marks=pytest.mark.slow)
+            for i, c in enumerate(cases)]  # fmt: skip
 
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)

@@ -8,6 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import slow_except
 
 import jaxhighway
 import jaxhighway.adapters  # noqa: F401  (registers the Gymnasium ids)
@@ -81,7 +82,7 @@ def _lockstep(config, policy, seed):
 
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parity
-@pytest.mark.parametrize(("config", "policy"), LOCKSTEP)
+@pytest.mark.parametrize(("config", "policy"), slow_except(LOCKSTEP, {1, 2, 3}))
 def test_lockstep_parity_with_highway_env(config, policy):
     _lockstep(config, policy, 0)
 

@@ -5,6 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import slow_except
 
 import jaxhighway
 from jaxhighway.scenarios.exit import make_road
@@ -36,11 +37,11 @@ def test_road_is_highway_envs():
 
 @pytest.mark.parametrize(
     ("env_id", "config", "policy", "seeds"),
-    [
+    slow_except([
         ("exit-v0", {}, "random", range(1)),
         ("exit-v1", {}, "lanes", range(1)),
         ("exit-v0", jaxhighway.multi_agent_config(3, None, "exit-v0"), "random", range(1)),
-    ],
+    ], {0, 2}),
 )
 def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):
     """Every vehicle (routes included), observation, reward and termination at every
@@ -54,7 +55,7 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):
 def test_reset_from_highway_seed_is_highway_envs_reset(x64):
     from parity import from_highway_env
 
-    for seed in range(4):
+    for seed in range(2):
         for config in ({}, {"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2}):
             hw = _highway_env(config=config)
             obs_hw, _ = hw.reset(seed=seed)

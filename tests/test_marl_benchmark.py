@@ -31,6 +31,7 @@ def load_script():
     return module
 
 
+@pytest.mark.slow  # the default suite's time budget: compiles IDQN and MAPPO
 def test_marl_benchmark_script_smoke(tmp_path):
     run_dir = tmp_path / "run"
     cmd = [sys.executable, str(SCRIPT), "--run-dir", str(run_dir), "--algos", "idqn", "mappo",

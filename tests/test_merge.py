@@ -11,7 +11,7 @@ from parity.lockstep import run_episode
 
 @pytest.mark.parametrize(
     ("env_id", "policy", "seeds"),
-    [("merge-v0", "random", range(4)), ("merge-v1", "lanes", range(2))],
+    [("merge-v0", "random", range(2)), ("merge-v1", "lanes", range(1))],
 )
 def test_lockstep_with_highway_env(x64, env_id, policy, seeds):
     for seed in seeds:

@@ -95,10 +95,15 @@ def _same_updates(*algos: str) -> None:
 
 
 def test_two_devices_give_the_same_updates_as_one():
-    """IPPO (2 seeds x 3 updates on 4 envs) and IDQN (2 seeds x 12 iterations):
-    parameters, observations (the replay's for IDQN) and every metric equal to float
-    rounding with the envs split over 2 host devices."""
-    _same_updates("ippo", "dqn")
+    """IPPO (2 seeds x 3 updates on 4 envs): parameters, observations and every metric
+    equal to float rounding with the envs split over 2 host devices."""
+    _same_updates("ippo")
+
+
+@pytest.mark.slow  # the default suite's time budget
+def test_two_devices_give_the_same_dqn_updates_as_one():
+    """IDQN (2 seeds x 12 iterations): as IPPO's, the replay's observations included."""
+    _same_updates("dqn")
 
 
 @pytest.mark.slow  # the default suite's time budget: IPPO's code path with another critic
@@ -143,6 +148,7 @@ def _metrics(run_dir: Path) -> dict[str, np.ndarray]:
     return {k: np.array([float(r[k]) for r in rows]) for k in rows[0]}
 
 
+@pytest.mark.slow  # the default suite's time budget (two processes compile IPPO)
 def test_two_processes_under_jax_distributed_train_as_two_devices(tmp_path):
     """Two local CPU processes (one device each, gloo all-reduce) run train_ippo.py as one
     jax.distributed job: process 0 writes the run directory, and its per-update metrics

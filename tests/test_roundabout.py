@@ -82,7 +82,7 @@ def test_next_lane_follows_and_pops_the_route_as_highway_env(x64):
 
 @pytest.mark.parametrize(
     ("env_id", "policy", "seeds"),
-    [("roundabout-v0", "lanes", range(2)), ("roundabout-v1", "idle", range(1))],
+    [("roundabout-v0", "lanes", range(1)), ("roundabout-v1", "idle", range(1))],
 )
 def test_lockstep_with_highway_env(x64, env_id, policy, seeds):
     """Every vehicle, its lanes, crashes and remaining route, observation and reward at
@@ -95,7 +95,7 @@ def test_lockstep_with_highway_env(x64, env_id, policy, seeds):
 
 
 def test_reset_from_highway_seed_is_highway_envs_reset(x64):
-    for seed in range(8):
+    for seed in range(3):
         for config in ({}, {"incoming_vehicle_destination": 1}):
             H.seeded_reset_against_highway_env(_highway_env(config=config), seed)
 

@@ -111,11 +111,11 @@ def test_seeded_reset_replays_randomize_behavior(vtype):
 
 @pytest.mark.parametrize(
     "env_id, config, seed",
-    [
+    H.slow_except([
         ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
         ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 1),
         ("highway-v0", {"other_vehicles_mixture": FOUR, "duration": 15}, 2),
-    ],
+    ], {0, 1}),
 )
 def test_lockstep_episodes(env_id, config, seed):
     """Whole episodes with traffic against highway-env, float64 default mode: within
