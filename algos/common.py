@@ -39,10 +39,13 @@ class RunConfig:
     observation: Literal["default", "TimeToCollision"] = "default"
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
     TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway ids only)."""
-    action: Literal["DiscreteMetaAction", "DiscreteAction"] = "DiscreteMetaAction"
+    action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = (
+        "DiscreteMetaAction"
+    )
     """Each agent's action type: highway-env's meta-actions (lane changes, faster,
-    slower), or DiscreteAction's grid of `actions_per_axis`^2 (acceleration, steering)
-    commands (highway ids only)."""
+    slower), DiscreteAction's grid of `actions_per_axis`^2 (acceleration, steering)
+    commands, or ContinuousAction's (acceleration, steering) in [-1, 1]^2 (the PPO
+    learners only; highway ids only for the last two)."""
     actions_per_axis: int = 5
     """DiscreteAction's grid size per axis (5: 25 actions over [-5, 5] m/s2 x
     [-pi/4, pi/4] rad)."""
@@ -73,6 +76,9 @@ def env_config(config: Any) -> dict[str, Any]:
     if config.action == "DiscreteAction":
         cfg["action"] = {"type": "MultiAgentAction", "action_config": {
             "type": "DiscreteAction", "actions_per_axis": config.actions_per_axis}}  # fmt: skip
+    elif config.action == "ContinuousAction":
+        cfg["action"] = {"type": "MultiAgentAction",
+                         "action_config": {"type": "ContinuousAction"}}  # fmt: skip
     if config.traffic == "mixture":
         cfg["other_vehicles_mixture"] = {name: 1.0 for name in CLASS_NAMES}
     elif config.traffic != "IDMVehicle":
@@ -100,6 +106,16 @@ def vehicles_count(config: Any) -> int | None:
 def make_env(config: Any) -> tuple[jaxhighway.HighwayEnv, jaxhighway.EnvParams]:
     """`jaxhighway.make` for an algorithm config."""
     return jaxhighway.make(config.resolved_env_id, config=env_config(config))
+
+
+def network_for(algo: Any, config: Any, env: jaxhighway.Env):
+    """`algo.make_network` sized for `env`: its discrete actions, or ContinuousAction's
+    vector (a Gaussian policy: the PPO learners only), on its observation's rank."""
+    c = env.env_config
+    obs_ndim = len(c.single_observation_shape)
+    if c.action_type == "ContinuousAction":
+        return algo.make_network(config, c.action_size, obs_ndim, continuous=True)
+    return algo.make_network(config, c.num_actions, obs_ndim)
 
 
 def episode_sums(

@@ -229,6 +229,12 @@ def _check(config: Config, transitions_per_step: int) -> None:
             raise ValueError(f"{name}={value!r} must be >= 1")
     if config.gradient_steps < 0:
         raise ValueError(f"gradient_steps={config.gradient_steps} must be >= 0")
+    if config.action == "ContinuousAction":
+        raise ValueError(
+            "action='ContinuousAction': DQN needs a discrete action type "
+            "('DiscreteMetaAction' or 'DiscreteAction'); the PPO learners (IPPO, MAPPO, A2C) "
+            "take continuous actions"
+        )
     if config.num_agents < 1:
         raise ValueError(f"controlled_vehicles={config.num_agents} must be >= 1")
     if not 0.0 < config.tau <= 1.0:

@@ -22,16 +22,17 @@ import numpy as np
 from flax import serialization
 
 import jaxhighway
-from algos import dqn, ippo, mappo
+from algos import a2c, dqn, ippo, mappo
+from algos.common import network_for
 from jaxhighway import metrics
 from jaxhighway.actions import IDLE_ID
 from jaxhighway.continuous_actions import discrete_action_table
 
-ALGOS = {ippo.NAME: ippo, mappo.NAME: mappo, dqn.NAME: dqn}
+ALGOS = {ippo.NAME: ippo, mappo.NAME: mappo, a2c.NAME: a2c, dqn.NAME: dqn}
 
 POLICIES = ("greedy", "random", "idle")
 EVAL_METRICS = ("return", "crash_rate", "speed", "episode_length")
-Config = ippo.Config | mappo.Config | dqn.Config
+Config = ippo.Config | mappo.Config | a2c.Config | dqn.Config
 
 
 def algo_of(config: Config):
@@ -49,17 +50,20 @@ def make_policy(config: Config) -> Callable[[Any, jax.Array, jax.Array, jax.Arra
     """`act(network_params, obs, key, policy_id) -> actions` for obs
     (..., obs_vehicles, num_features); `policy_id` indexes `POLICIES` (0 greedy, 1 uniform
     random, 2 always idle: DiscreteMetaAction's IDLE, DiscreteAction's command nearest to
-    zero acceleration and steering) and may be traced."""
+    zero acceleration and steering, ContinuousAction's zero command) and may be traced."""
     algo = algo_of(config)
     env, _ = algo.make_env(config)
-    obs_ndim = len(env.env_config.single_observation_shape)
-    network = algo.make_network(config, env.num_actions, obs_ndim)
-    idle_id = idle_action(env.env_config)
+    network = network_for(algo, config, env)
+    continuous = env.env_config.action_type == "ContinuousAction"
 
     def act(network_params, obs, key, policy_id):
         greedy = algo.greedy_action(network, network_params, obs)
-        random = jax.random.randint(key, greedy.shape, 0, env.num_actions, jnp.int32)
-        idle = jnp.full(greedy.shape, idle_id, jnp.int32)
+        if continuous:  # uniform commands in [-1, 1]; idle: no acceleration, no steering
+            random = jax.random.uniform(key, greedy.shape, greedy.dtype, -1.0, 1.0)
+            idle = jnp.zeros_like(greedy)
+        else:
+            random = jax.random.randint(key, greedy.shape, 0, env.num_actions, jnp.int32)
+            idle = jnp.full(greedy.shape, idle_action(env.env_config), jnp.int32)
         return jnp.select([policy_id == 0, policy_id == 1], [greedy, random], idle)
 
     return act
@@ -288,8 +292,7 @@ def load_checkpoint(run_dir: str | Path) -> tuple[Config, Any]:
         env, _ = algo.make_env(config)
     except (KeyError, TypeError, ValueError, NotImplementedError) as e:
         raise CheckpointError(f"{config_file} is not a valid {name} config: {e}") from None
-    obs_ndim = len(env.env_config.single_observation_shape)
-    network = algo.make_network(config, env.num_actions, obs_ndim)
+    network = network_for(algo, config, env)
     inputs = getattr(algo, "init_inputs", ippo.init_inputs)(env)  # DQN: the observation
     keys = jax.random.split(jax.random.key(0), config.num_seeds)
     template = jax.vmap(lambda k: network.init(k, *inputs))(keys)

@@ -31,6 +31,7 @@ import sys
 from collections.abc import Callable
 from typing import Any, Literal, NamedTuple
 
+import distrax
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -40,7 +41,14 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos import parallel
-from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
+from algos.common import (  # noqa: F401
+    EnvId,
+    RunConfig,
+    env_config,
+    episode_sums,
+    make_env,
+    network_for,
+)
 from algos.networks import MLP, ActorCritic  # noqa: F401  (the algorithm API)
 
 NAME = "ippo"
@@ -90,6 +98,14 @@ class Config(RunConfig):
     """Hidden layer widths of the actor and of the critic MLPs."""
     activation: Literal["tanh", "relu"] = "tanh"
     """Hidden activation."""
+    optimizer: Literal["adam", "rmsprop"] = "adam"
+    """Adam (eps 1e-5), or RMSprop (decay 0.99, eps 1e-5 outside the square root: SB3's
+    A2C, PyTorch's RMSprop)."""
+    normalize_advantages: bool = True
+    """Normalise the advantages of each minibatch to mean 0, std 1 (PPO; SB3's A2C does
+    not)."""
+    log_std_init: float = 0.0
+    """ContinuousAction only: initial log standard deviation of the Gaussian policy."""
 
     @property
     def resolved_env_id(self) -> str:
@@ -104,8 +120,12 @@ class Config(RunConfig):
         return self.vehicles_count
 
 
-def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> ActorCritic:
-    return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation, obs_ndim)
+def make_network(
+    config: Config, num_actions: int, obs_ndim: int = 2, continuous: bool = False
+) -> ActorCritic:
+    """`num_actions`: discrete actions, or ContinuousAction's vector length (`continuous`)."""
+    return ActorCritic(num_actions, tuple(config.hidden_sizes), config.activation, obs_ndim,
+                       continuous=continuous, log_std_init=config.log_std_init)  # fmt: skip
 
 
 # The critic's input from the agents' observations (num_envs, num_agents, ...), or None:
@@ -119,15 +139,48 @@ def init_inputs(env) -> tuple[jax.Array, ...]:
 
 
 def greedy_action(network: ActorCritic, params: Any, obs: jax.Array) -> jax.Array:
-    """Most likely action of the actor: (..., obs_vehicles, num_features) -> (...) int32."""
+    """Most likely action of the actor: (..., *observation shape) -> (...) int32, or the
+    Gaussian's mean (..., action_dim) for ContinuousAction."""
     pi = network.apply(params, obs, method=ActorCritic.policy)
+    if network.continuous:
+        return pi.mean()
     return jnp.argmax(pi.logits, axis=-1).astype(jnp.int32)
+
+
+def sample_actions(pi, keys: jax.Array, num_agents: int) -> jax.Array:
+    """One draw of `pi` per env key, so that the draws do not depend on how the envs are
+    split over devices.
+
+    Args:
+        pi: Categorical over (num_envs * num_agents,) actions, or a diagonal Gaussian
+            over (num_envs * num_agents, action_dim).
+        keys: (num_envs,) PRNG keys.
+
+    Returns:
+        (num_envs * num_agents,) int32 actions, or (num_envs * num_agents, action_dim).
+    """
+    num_envs = keys.shape[0]
+    if isinstance(pi, distrax.Categorical):
+        logits = pi.logits.reshape((num_envs, num_agents, -1))
+        return jax.vmap(jax.random.categorical)(keys, logits).reshape(-1)
+    loc, scale = pi.loc, pi.scale_diag
+    noise = jax.vmap(lambda k: jax.random.normal(k, (num_agents, loc.shape[-1]), loc.dtype))(keys)
+    return loc + scale * noise.reshape(loc.shape)
+
+
+def optimizer(config: Config, learning_rate) -> optax.GradientTransformation:
+    """Gradient-norm clipping, then Adam or RMSprop (`config.optimizer`)."""
+    if config.optimizer == "rmsprop":
+        opt = optax.rmsprop(learning_rate, decay=0.99, eps=1e-5, eps_in_sqrt=False)
+    else:
+        opt = optax.adam(learning_rate, eps=1e-5)
+    return optax.chain(optax.clip_by_global_norm(config.max_grad_norm), opt)
 
 
 class Transition(NamedTuple):
     obs: jax.Array  # (num_actors, obs_vehicles, num_features)
     critic_obs: jax.Array | None  # (num_actors, ...) the critic's input; None: obs
-    action: jax.Array  # (num_actors,)
+    action: jax.Array  # (num_actors,) int32, or (num_actors, action_dim) ContinuousAction
     log_prob: jax.Array  # (num_actors,)
     value: jax.Array  # (num_actors,) V(obs)
     next_value: jax.Array  # (num_actors,) V(final_observation), the true next obs
@@ -234,9 +287,7 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
     col = parallel.collectives(num_envs, num_devices)
     local_envs = col.local_envs
     num_actors = local_envs * num_agents  # on this device
-    network = algo.make_network(
-        config, env.num_actions, len(env.env_config.single_observation_shape)
-    )
+    network = network_for(algo, config, env)
     obs_shape = env.observation_shape[1:]  # one agent's
     example_inputs = algo.init_inputs(env)
     critic_shape = example_inputs[-1].shape[1:]  # one actor's critic input
@@ -259,10 +310,7 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
         # INIT NETWORK
         rng, _rng = jax.random.split(rng)
         network_params = network.init(_rng, *example_inputs)
-        tx = optax.chain(
-            optax.clip_by_global_norm(config.max_grad_norm),
-            optax.adam(linear_schedule if config.anneal_lr else config.lr, eps=1e-5),
-        )
+        tx = optimizer(config, linear_schedule if config.anneal_lr else config.lr)
         train_state = TrainState.create(apply_fn=network.apply, params=network_params, tx=tx)
 
         # INIT ENV
@@ -292,17 +340,15 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
         obs_batch = rs.last_obs.reshape((num_actors, *obs_shape))
         critic_obs = critic_batch(rs.last_obs)
         pi, value = network.apply(params, obs_batch, critic_obs)
-        logits = pi.logits.reshape((local_envs, num_agents, -1))
-        action = jax.vmap(jax.random.categorical)(col.env_keys(_rng), logits)
-        action = action.reshape(num_actors)
+        action = sample_actions(pi, col.env_keys(_rng), num_agents)
         log_prob = pi.log_prob(action)
 
         # STEP ENV
         rng, _rng = jax.random.split(rng)
         obsv, env_state, reward, terminated, truncated, info = jax.vmap(
             env.step_auto_reset, in_axes=(0, 0, 0, None)
-        )(col.env_keys(_rng), rs.env_state, action.reshape((local_envs, num_agents)),
-          rs.env_params)  # fmt: skip
+        )(col.env_keys(_rng), rs.env_state,
+          action.reshape((local_envs, num_agents, *action.shape[1:])), rs.env_params)  # fmt: skip
         done = info["done"]  # (num_envs,) episode over, env auto-reset
         final_obs = info["final_observation"]
         final_critic = critic_batch(final_obs)
@@ -404,9 +450,10 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
             mask = traj.valid.astype(gae.dtype)
             count, gae_sum = col.psum((jnp.sum(mask), jnp.sum(gae * mask)))
             count = jnp.maximum(count, 1.0)
-            gae_mean = gae_sum / count
-            gae_std = jnp.sqrt(col.psum(jnp.sum(jnp.square(gae - gae_mean) * mask)) / count)
-            gae = (gae - gae_mean) / (gae_std + 1e-8)
+            if config.normalize_advantages:
+                gae_mean = gae_sum / count
+                gae_std = jnp.sqrt(col.psum(jnp.sum(jnp.square(gae - gae_mean) * mask)) / count)
+                gae = (gae - gae_mean) / (gae_std + 1e-8)
             grad_fn = jax.value_and_grad(_loss_fn, has_aux=True)
             losses, grads = grad_fn(train_state.params, traj, gae, targets, count)
             grads, (total_loss, aux) = col.psum((grads, losses))

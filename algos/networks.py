@@ -1,10 +1,12 @@
-"""The PPO learners' networks: an MLP with orthogonal init, and the actor-critic of IPPO
-and MAPPO (PureJaxRL's layout: separate actor and critic MLPs)."""
+"""The PPO learners' networks: an MLP with orthogonal init, and the actor-critic of IPPO,
+MAPPO and A2C (PureJaxRL's layout: separate actor and critic MLPs), with a categorical
+head for discrete actions or a diagonal Gaussian for ContinuousAction."""
 
 from collections.abc import Sequence
 
 import distrax
 import flax.linen as nn
+import jax.numpy as jnp
 import numpy as np
 from flax.linen.initializers import constant, orthogonal
 
@@ -32,26 +34,42 @@ class ActorCritic(nn.Module):
     """Separate actor and critic MLPs on flattened inputs: the actor on the observation
     (its last `obs_ndim` axes: 2 for Kinematics, 3 for TimeToCollision), the critic on
     the same observation (IPPO) or on its own input (its last `critic_ndim` axes; MAPPO's
-    global state, `algos.mappo`)."""
+    global state, `algos.mappo`).
+
+    `continuous`: the policy is a diagonal Gaussian over `action_dim` unbounded numbers
+    (the env clips ContinuousAction's commands to [-1, 1]), with a state-independent
+    log standard deviation starting at `log_std_init` (PureJaxRL's continuous PPO, SB3's
+    A2C/PPO); otherwise a categorical over `action_dim` actions."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (128, 128)
     activation: str = "tanh"
     obs_ndim: int = 2
     critic_ndim: int | None = None  # None: the critic reads the observation
+    continuous: bool = False
+    log_std_init: float = 0.0
 
     def setup(self):
         self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
         self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
+        if self.continuous:
+            self.log_std = self.param(
+                "log_std", constant(self.log_std_init), (self.action_dim,)
+            )
 
     def __call__(self, x, critic_x=None):
         critic_x = x if critic_x is None else critic_x
         return self.policy(x), self.value(critic_x)
 
     def policy(self, x):
-        """Actor only, (..., *observation shape) -> Categorical over (...)."""
+        """Actor only, (..., *observation shape) -> Categorical over (...) actions, or a
+        diagonal Gaussian over (..., action_dim) commands."""
         x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
-        return distrax.Categorical(logits=self.actor(x))
+        out = self.actor(x)
+        if self.continuous:
+            scale = jnp.broadcast_to(jnp.exp(self.log_std), out.shape)
+            return distrax.MultivariateNormalDiag(loc=out, scale_diag=scale)
+        return distrax.Categorical(logits=out)
 
     def value(self, x):
         """Critic only, (..., *critic input shape) -> (...)."""
