@@ -2,6 +2,7 @@
 
 import jaxhighway.adapters  # noqa: F401  (registers the "jaxhighway/..." Gymnasium ids)
 from jaxhighway.config import multi_agent_config
+from jaxhighway.custom_observation import CustomObservationEnv, with_observation
 from jaxhighway.env import Env, HighwayEnv
 from jaxhighway.network_env import NetworkEnv, NetworkParams
 from jaxhighway.params import EnvConfig, EnvParams
@@ -16,6 +17,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ENV_IDS",
+    "CustomObservationEnv",
     "Env",
     "EnvConfig",
     "EnvParams",
@@ -29,5 +31,6 @@ __all__ = [
     "multi_agent_config",
     "render",
     "reset_from_highway_seed",
+    "with_observation",
     "__version__",
 ]
