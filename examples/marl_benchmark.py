@@ -35,6 +35,7 @@ from algos import dqn, evaluation, intervals, ippo, mappo, parallel  # noqa: E40
 from algos.common import EnvId  # noqa: E402
 
 AlgoName = Literal["idqn", "ippo", "mappo"]
+ALGOS = {"idqn": dqn, "ippo": ippo, "mappo": mappo}
 # The algorithms' configs under names the fields of `Args` (named after the algorithms) leave free.
 IPPOConfig, MAPPOConfig, IDQNConfig = ippo.Config, mappo.Config, dqn.Config
 CURVES = (("episode_return", "per-agent return"), ("crash_rate", "per-agent crash rate"),
@@ -117,10 +118,11 @@ def check(args: Args) -> None:
             ) from None
 
 
-def curve_point(name: str, m: dict[str, np.ndarray], num_agents: int) -> dict[str, np.ndarray]:
-    """One chunk's training statistics per seed: (num_seeds,) env steps, and per-agent
-    return, crash rate (of the episodes that ended in the chunk) and speed."""
-    if name == "idqn":
+def curve_point(algo, m: dict[str, np.ndarray], num_agents: int) -> dict[str, np.ndarray]:
+    """One chunk's training statistics per seed of `algo` (`algos.dqn`, or a PPO learner):
+    (num_seeds,) env steps, and per-agent return, crash rate (of the episodes that ended
+    in the chunk) and speed."""
+    if algo is dqn:
         rows = [dqn.summarize({k: v[s] for k, v in m.items()}, num_agents)
                 for s in range(m["env_steps"].shape[0])]  # fmt: skip
         return {k: np.array([r[k] for r in rows]) for k in ("env_steps", *dict(CURVES))}
@@ -130,19 +132,20 @@ def curve_point(name: str, m: dict[str, np.ndarray], num_agents: int) -> dict[st
     return {"env_steps": m["env_steps"][:, -1], **point, "speed": m["speed"].mean(axis=1)}
 
 
-def train(name: str, config, num_devices: int, points: int) -> tuple[object, dict]:
-    """Train `config.num_seeds` seeds of one algorithm together in `points` jitted chunks.
+def train(name: str, algo, config, num_devices: int, points: int) -> tuple[object, dict]:
+    """Train `config.num_seeds` seeds of `algo` (`algos.dqn`, `ippo`, `mappo`, `a2c`)
+    together in `points` jitted chunks, printing a progress line (labelled `name`) each.
 
     Returns:
         (network params with a leading seed axis, {"curve": {key: (points, num_seeds)},
         "wall_s": (points,) training wall time at each point, timings}).
     """
-    if name == "idqn":
+    if algo is dqn:
         fns = dqn.make_train_fns(config, num_devices)
         step, fields, per_call = fns.iteration, dqn.RunnerState.ENV_FIELDS, config.num_envs
         calls = fns.num_iterations
     else:
-        fns = (ippo if name == "ippo" else mappo).make_train_fns(config, num_devices=num_devices)
+        fns = algo.make_train_fns(config, num_devices=num_devices)
         step, fields = fns.update_step, ippo.RunnerState.ENV_FIELDS
         per_call, calls = config.num_envs * config.num_steps, fns.num_updates
     chunk = calls // points
@@ -160,7 +163,7 @@ def train(name: str, config, num_devices: int, points: int) -> tuple[object, dic
     t_train = time.perf_counter()
     for c in range(points):
         state, m = jax.block_until_ready(run_chunk(state))
-        point = curve_point(name, parallel.host(m), config.num_agents)
+        point = curve_point(algo, parallel.host(m), config.num_agents)
         wall.append(time.perf_counter() - t_train)
         for k, v in point.items():
             curve.setdefault(k, []).append(v)
@@ -295,7 +298,7 @@ def main():
     runs, evals = {}, {}
     for name in args.algos:
         config = algo_config(args, name)
-        params, runs[name] = train(name, config, num_devices, args.points)
+        params, runs[name] = train(name, ALGOS[name], config, num_devices, args.points)
         evals[name] = evaluate(name, config, params, args)
         evaluation.save_checkpoint(run_dir / name, config, params)
     total_s = time.perf_counter() - t_start
