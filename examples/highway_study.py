@@ -146,7 +146,9 @@ def train_tabular(config: tabular_q.Config, points: int):
 
 def evaluate(env, env_params, policy, args: Args) -> dict:
     """Greedy episodes of `policy(key, obs)`: return mean / std over episodes, the 95%
-    interval of the mean, crash rate (Wilson interval), speed."""
+    interval of the mean, crash rate (Wilson interval), speed, the fraction of episodes
+    that left the road at some step and of steps driven on the road (highway-v0 pays no
+    reward off the road)."""
     t0 = time.perf_counter()
     rollout = jax.jit(lambda key: metrics.rollout(env, env_params, policy, key, args.eval_episodes))
     record, ret = jax.block_until_ready(rollout(jax.random.key(args.eval_seed)))
@@ -155,9 +157,11 @@ def evaluate(env, env_params, policy, args: Args) -> dict:
                                    1 / env.env_config.policy_frequency)  # fmt: skip
     crash = float(m["crash_rate"])
     mean, lo, hi = intervals.mean_interval(ret)
+    on_road = float(jnp.sum(record.on_road & record.valid) / jnp.maximum(jnp.sum(record.valid), 1))
     return {"return_mean": float(mean), "return_std": float(ret.std()),
             "return_ci": (float(lo), float(hi)), "crash_rate": crash,
             "crash_ci": intervals.wilson(crash, len(ret)), "speed": float(m["speed"]),
+            "off_road_rate": float(m["driving"]["off_road_rate"]), "on_road_steps": on_road,
             "episode_length": float(m["episode_length"]),
             "eval_s": round(time.perf_counter() - t0, 1)}  # fmt: skip
 
@@ -181,15 +185,16 @@ def run_solution(name: str, args: Args) -> tuple[dict, dict]:
 
 def table(evals: dict, runs: dict, args: Args, total_s: float) -> str:
     lines = ["| solution | return, mean +- std | 95% CI of the mean | crash rate (95% CI) | "
-             "speed [m/s] | study's return (hours, 5 episodes) | compile | train | "
-             "env-steps/s |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
+             "speed [m/s] | steps on the road | study's return (hours, 5 episodes) | "
+             "compile | train | env-steps/s |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]  # fmt: skip
     for name, e in evals.items():
         r, rep = runs[name], REPORTED[name]
         lines.append(
             f"| {TITLES[name]} | {e['return_mean']:.2f} +- {e['return_std']:.2f} | "
             f"{e['return_ci'][0]:.2f}-{e['return_ci'][1]:.2f} | {e['crash_rate']:.1%} "
             f"({e['crash_ci'][0]:.1%}-{e['crash_ci'][1]:.1%}) | {e['speed']:.2f} | "
-            f"{rep[0]:.2f} +- {rep[1]:.2f} | {r['compile_s']:.0f} s | {r['train_s']:.0f} s | "
+            f"{e['on_road_steps']:.1%} | {rep[0]:.2f} +- {rep[1]:.2f} | {r['compile_s']:.0f} s | {r['train_s']:.0f} s | "
             f"{r['env_steps_per_s']:,} |"
         )
     steps = ", ".join(f"{n} {runs[n]['env_steps']:,}" for n in evals)

@@ -59,6 +59,7 @@ def test_highway_study_script_smoke(tmp_path):
     for e in out["eval"].values():
         assert e["return_ci"][0] <= e["return_mean"] <= e["return_ci"][1]
         assert 0 <= e["crash_ci"][0] <= e["crash_rate"] <= e["crash_ci"][1] <= 1
+        assert 0 <= e["on_road_steps"] <= 1 and 0 <= e["off_road_rate"] <= 1
     assert (run_dir / "curves.png").stat().st_size > 10_000
     md = (run_dir / "results.md").read_text()
     assert "A2C, ContinuousAction, Kinematics" in md and "38.62 +- 21.96" in md

@@ -33,9 +33,9 @@ from helpers import PPO_TINY_SETUP
 from algos import dqn, ippo, mappo, parallel
 
 setup = {{**PPO_TINY_SETUP, "num_envs": 4, "total_timesteps": 4 * 8 * 3}}
+keys = jax.random.split(jax.random.key(0), 2)  # two seeds, vmapped
 for algo in [{{"ippo": ippo, "mappo": mappo}}[n] for n in sys.argv[1:] if n != "dqn"]:
     config = algo.Config(**setup)
-    keys = jax.random.split(jax.random.key(0), 2)  # two seeds, vmapped
     runs = []
     for num_devices in (1, 2):
         fns = algo.make_train_fns(config, num_devices=num_devices)
