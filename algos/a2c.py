@@ -20,8 +20,15 @@ import sys
 from typing import Literal
 
 from algos import ippo
-from algos.ippo import ActorCritic, env_config, greedy_action, make_env, make_network  # noqa: F401
-from algos.ippo import critic_input, init_inputs  # noqa: F401  (the algorithm API)
+from algos.ippo import (  # noqa: F401  (the algorithm API)
+    ActorCritic,
+    critic_input,
+    env_config,
+    greedy_action,
+    init_inputs,
+    make_env,
+    make_network,
+)
 
 NAME = "a2c"
 
@@ -30,9 +37,7 @@ NAME = "a2c"
 class Config(ippo.Config):
     """A2C on highway: K controlled vehicles share one actor-critic (1: single-agent)."""
 
-    action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = (
-        "ContinuousAction"
-    )
+    action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = "ContinuousAction"
     """Each agent's action type (default ContinuousAction: a Gaussian policy)."""
     num_steps: int = 5
     """Rollout length per env per update (SB3's n_steps)."""
@@ -67,19 +72,8 @@ class Config(ippo.Config):
                 )
 
 
-def _this_module():
-    return sys.modules[__name__]
-
-
-def make_train_fns(config: Config, num_devices: int = 1) -> ippo.TrainFns:
-    """IPPO's `init`, `rollout` and `update_step` in the A2C setting."""
-    return ippo.make_train_fns(config, _this_module(), num_devices)
-
-
-def make_train(config: Config):
-    """`train(rng) -> {"runner_state", "metrics"}` (see `ippo.make_train`)."""
-    return ippo.make_train(config, _this_module())
-
+# IPPO's `init`, `rollout` and `update_step` in the A2C setting; `make_train(config)(rng)`.
+make_train_fns, make_train = ippo.setting_functions(__name__)
 
 if __name__ == "__main__":
-    ippo.main(_this_module())
+    ippo.main(sys.modules[__name__])

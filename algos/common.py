@@ -36,9 +36,13 @@ class RunConfig:
     """Episode time limit [s] (None: the env id's default, 40 for highway-v0, 30 for -fast)."""
     multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
     """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
-    observation: Literal["default", "TimeToCollision"] = "default"
+    observation: Literal["default", "TimeToCollision", "OccupancyGrid", "LidarObservation"] = (
+        "default"
+    )
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
-    TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway ids only)."""
+    TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway and merge ids), OccupancyGrid (its
+    default features on an 11 x 11 grid) or LidarObservation (16 cells), highway ids only,
+    with highway-env's default options; the networks flatten them."""
     action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = (
         "DiscreteMetaAction"
     )
@@ -116,6 +120,41 @@ def network_for(algo: Any, config: Any, env: jaxhighway.Env):
     if c.action_type == "ContinuousAction":
         return algo.make_network(config, c.action_size, obs_ndim, continuous=True)
     return algo.make_network(config, c.num_actions, obs_ndim)
+
+
+def track_episodes(
+    rs: Any,
+    reward: jax.Array,
+    crashed: jax.Array,
+    terminated: jax.Array,
+    done: jax.Array,
+    speed: jax.Array,
+) -> tuple[dict[str, jax.Array], dict[str, jax.Array]]:
+    """The per-agent episode bookkeeping of one batched env step, shared by the learners.
+
+    Args:
+        rs: a runner state with `alive` (not yet terminated in this episode), `ep_return`,
+            `ep_crashed` (num_envs, num_agents) and `ep_length` (num_envs,), before the step.
+        reward, crashed, terminated, speed: (num_envs, num_agents) of the step.
+        done: (num_envs,) the episode ended at this step (the env auto-reset).
+
+    Returns:
+        (`episode_sums` of the step, counted over the steps each agent was alive; the
+        runner state's `alive`, `ep_return`, `ep_crashed`, `ep_length` after it, reset
+        where the episode ended).
+    """
+    valid = rs.alive
+    ep_return = rs.ep_return + reward * valid
+    ep_crashed = rs.ep_crashed | (crashed & valid)
+    ep_length = rs.ep_length + 1
+    done_a = jnp.broadcast_to(done[:, None], valid.shape)
+    stats = episode_sums(done, ep_return, ep_crashed, ep_length, valid, speed)
+    return stats, {
+        "alive": jnp.where(done_a, True, rs.alive & ~terminated),
+        "ep_return": jnp.where(done_a, 0.0, ep_return),
+        "ep_crashed": jnp.where(done_a, False, ep_crashed),
+        "ep_length": jnp.where(done, 0, ep_length),
+    }
 
 
 def episode_sums(

@@ -30,7 +30,7 @@ Differences from PureJaxRL:
 
 import dataclasses
 from collections.abc import Callable, Sequence
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -42,7 +42,7 @@ from flax.training.train_state import TrainState
 
 import jaxhighway
 from algos import parallel, replay
-from algos.common import EnvId, RunConfig, env_config, episode_sums, make_env  # noqa: F401
+from algos.common import EnvId, RunConfig, env_config, make_env, track_episodes  # noqa: F401
 from jaxhighway.config import resolve_config
 
 NAME = "dqn"
@@ -97,7 +97,12 @@ class Config(RunConfig):
     max_grad_norm: float = 10.0
     """Global gradient-norm clip."""
     hidden_sizes: tuple[int, ...] = (256, 256)
-    """Hidden layer widths of the Q-network."""
+    """Hidden layer widths of the Q-network (after the convolutions with network='cnn')."""
+    network: Literal["mlp", "cnn"] = "mlp"
+    """An MLP on the flattened observation, or a small CNN for image-like observations of
+    three axes, channels first (OccupancyGrid's (features, x, y); TimeToCollision's
+    (speeds, lanes, time)): two 3 x 3 convolutions (32 and 64 channels, the second with
+    stride 2), then the MLP."""
 
     @property
     def resolved_env_id(self) -> str:
@@ -122,22 +127,43 @@ class Config(RunConfig):
 
 class QNetwork(nn.Module):
     """MLP on the flattened observation (its last `obs_ndim` axes) -> one Q-value per
-    action."""
+    action; with `cnn`, two convolutions first over the observation's last two axes, its
+    first (of three) the channels."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (256, 256)
     obs_ndim: int = 2
+    cnn: bool = False
 
     @nn.compact
     def __call__(self, x):
-        x = x.reshape((*x.shape[: x.ndim - self.obs_ndim], -1))
+        batch = x.shape[: x.ndim - self.obs_ndim]
+        if self.cnn:
+            x = jnp.moveaxis(x.reshape((-1, *x.shape[x.ndim - 3 :])), 1, -1)  # NHWC
+            x = nn.relu(nn.Conv(32, (3, 3), padding="SAME")(x))
+            x = nn.relu(nn.Conv(64, (3, 3), strides=(2, 2), padding="SAME")(x))
+            x = x.reshape((*batch, -1))
+        else:
+            x = x.reshape((*batch, -1))
         for width in self.hidden_sizes:
             x = nn.relu(nn.Dense(width)(x))
         return nn.Dense(self.action_dim)(x)
 
 
 def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> QNetwork:
-    return QNetwork(num_actions, tuple(config.hidden_sizes), obs_ndim)
+    """The Q-network of `config` for `num_actions` actions on an observation of `obs_ndim`
+    axes.
+
+    Raises:
+        ValueError: network='cnn' on an observation that has not three axes.
+    """
+    cnn = config.network == "cnn"
+    if cnn and obs_ndim != 3:
+        raise ValueError(
+            f"network='cnn' needs an image-like observation of 3 axes, channels first "
+            f"(OccupancyGrid, TimeToCollision); this one has {obs_ndim} (use network='mlp')"
+        )
+    return QNetwork(num_actions, tuple(config.hidden_sizes), obs_ndim, cnn)
 
 
 def greedy_action(network: QNetwork, params: Any, obs: jax.Array) -> jax.Array:
@@ -413,13 +439,11 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
         )
 
         # EPISODE STATISTICS (per agent, over the steps it was alive)
-        ep_return = rs.ep_return + reward * valid
-        ep_crashed = rs.ep_crashed | (info["crashed"] & valid)
-        ep_length = rs.ep_length + 1
-        done_a = jnp.broadcast_to(done[:, None], valid.shape)
+        sums, episodes = track_episodes(rs, reward, info["crashed"], terminated, done,
+                                        info["speed"])  # fmt: skip
         stats = {
             "env_steps": rs.env_steps + num_envs,
-            **col.psum(episode_sums(done, ep_return, ep_crashed, ep_length, valid, info["speed"])),
+            **col.psum(sums),
             "loss": loss,
             "q_mean": q_mean,
             "epsilon": epsilon,
@@ -429,10 +453,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
             replay=storage,
             env_state=env_state,
             last_obs=obs.astype(float_dtype),
-            alive=jnp.where(done_a, True, rs.alive & ~terminated),
-            ep_return=jnp.where(done_a, 0.0, ep_return),
-            ep_crashed=jnp.where(done_a, False, ep_crashed),
-            ep_length=jnp.where(done, 0, ep_length),
+            **episodes,
             env_steps=rs.env_steps + num_envs,
             rng=rng,
         )

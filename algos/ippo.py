@@ -45,9 +45,9 @@ from algos.common import (  # noqa: F401
     EnvId,
     RunConfig,
     env_config,
-    episode_sums,
     make_env,
     network_for,
+    track_episodes,
 )
 from algos.networks import MLP, ActorCritic  # noqa: F401  (the algorithm API)
 
@@ -371,19 +371,13 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
         )
 
         # EPISODE STATISTICS (per agent, over the steps it was alive)
-        ep_return = rs.ep_return + reward * valid
-        ep_crashed = rs.ep_crashed | (info["crashed"] & valid)
-        ep_length = rs.ep_length + 1
-        done_a = jnp.broadcast_to(done[:, None], valid.shape)
-        stats = episode_sums(done, ep_return, ep_crashed, ep_length, valid, info["speed"])
+        stats, episodes = track_episodes(rs, reward, info["crashed"], terminated, done,
+                                         info["speed"])  # fmt: skip
         runner_state = RunnerState(
             train_state=rs.train_state,
             env_state=env_state,
             last_obs=obsv,
-            alive=jnp.where(done_a, True, rs.alive & ~terminated),
-            ep_return=jnp.where(done_a, 0.0, ep_return),
-            ep_crashed=jnp.where(done_a, False, ep_crashed),
-            ep_length=jnp.where(done, 0, ep_length),
+            **episodes,
             env_steps=rs.env_steps + num_envs,
             rng=rng,
             env_params=rs.env_params,
@@ -502,6 +496,20 @@ def make_train_fns(config: Config, algo=None, num_devices: int = 1) -> TrainFns:
         return runner_state, metrics
 
     return TrainFns(init, _update_step, rollout, num_updates, network)
+
+
+def setting_functions(module_name: str) -> tuple[Callable, Callable]:
+    """`make_train_fns(config, num_devices=1)` and `make_train(config)` for a PPO setting's
+    module (`algos.mappo`, `algos.a2c`): IPPO's, with that module's `make_network`,
+    `critic_input` and `init_inputs`."""
+
+    def setting_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
+        return make_train_fns(config, sys.modules[module_name], num_devices)
+
+    def setting_train(config: Config) -> Callable[[jax.Array], dict]:
+        return make_train(config, sys.modules[module_name])
+
+    return setting_train_fns, setting_train
 
 
 def make_train(config: Config, algo=None) -> Callable[[jax.Array], dict]:

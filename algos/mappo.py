@@ -68,19 +68,8 @@ def init_inputs(env) -> tuple[jax.Array, jax.Array]:
     return obs, state
 
 
-def _this_module():
-    return sys.modules[__name__]
-
-
-def make_train_fns(config: Config, num_devices: int = 1) -> ippo.TrainFns:
-    """IPPO's `init`, `rollout` and `update_step` with the centralised critic."""
-    return ippo.make_train_fns(config, _this_module(), num_devices)
-
-
-def make_train(config: Config):
-    """`train(rng) -> {"runner_state", "metrics"}` (see `ippo.make_train`)."""
-    return ippo.make_train(config, _this_module())
-
+# IPPO's `init`, `rollout` and `update_step` with the centralised critic; `make_train(config)(rng)`.
+make_train_fns, make_train = ippo.setting_functions(__name__)
 
 if __name__ == "__main__":
-    ippo.main(_this_module())
+    ippo.main(sys.modules[__name__])

@@ -53,9 +53,7 @@ class ActorCritic(nn.Module):
         self.actor = MLP(self.hidden_sizes, self.action_dim, 0.01, self.activation)
         self.critic = MLP(self.hidden_sizes, 1, 1.0, self.activation)
         if self.continuous:
-            self.log_std = self.param(
-                "log_std", constant(self.log_std_init), (self.action_dim,)
-            )
+            self.log_std = self.param("log_std", constant(self.log_std_init), (self.action_dim,))
 
     def __call__(self, x, critic_x=None):
         critic_x = x if critic_x is None else critic_x

@@ -8,7 +8,8 @@ Each iteration steps `num_envs` envs once (epsilon-greedy over the table, one ke
 and applies one Q-learning update per visited (state, action) cell with the mean TD error
 of this iteration's transitions in that cell:
 
-    Q[s, a] += lr * mean_{transitions in (s, a)} (r + gamma * (1 - terminated) * max Q[s'] - Q[s, a])
+    Q[s, a] += lr * mean over the cell's transitions of
+               (r + gamma * (1 - terminated) * max_a' Q[s', a'] - Q[s, a])
 
 With one env it is Watkins' rule; with many it is that rule on the cell's average
 transition, so the step size does not grow with how many envs visit a cell at once. As in
@@ -24,7 +25,7 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-from algos.common import episode_sums
+from algos.common import track_episodes
 from algos.dqn import linear_epsilon
 
 NAME = "tabular_q"
@@ -190,16 +191,12 @@ def make_train_fns(config: Config, env, env_params, num_states: int) -> TrainFns
             config.lr, config.gamma,
         )  # fmt: skip
 
-        done = info["done"]
-        ep_return = rs.ep_return + reward * valid
-        ep_crashed = rs.ep_crashed | (agent_axis(info["crashed"]) & valid)
-        ep_length = rs.ep_length + 1
-        done_a = jnp.broadcast_to(done[:, None], valid.shape)
-        speed = agent_axis(info["speed"])
+        sums, episodes = track_episodes(rs, reward, agent_axis(info["crashed"]), terminated,
+                                        info["done"], agent_axis(info["speed"]))  # fmt: skip
         visits = rs.visits + count
         stats = {
             "env_steps": rs.env_steps + num_envs,
-            **episode_sums(done, ep_return, ep_crashed, ep_length, valid, speed),
+            **sums,
             "epsilon": epsilon,
             "visited_cells": jnp.sum(visits > 0),
         }
@@ -208,10 +205,7 @@ def make_train_fns(config: Config, env, env_params, num_states: int) -> TrainFns
             visits=visits,
             env_state=env_state,
             last_obs=agent_axis(obs).astype(jnp.int32),
-            alive=jnp.where(done_a, True, rs.alive & ~terminated),
-            ep_return=jnp.where(done_a, 0.0, ep_return),
-            ep_crashed=jnp.where(done_a, False, ep_crashed),
-            ep_length=jnp.where(done, 0, ep_length),
+            **episodes,
             env_steps=rs.env_steps + num_envs,
             rng=rng,
         )

@@ -89,7 +89,9 @@ def danger_index(vehicles: jaxhighway.Vehicles, ego: jax.Array, lanes_count: int
         return jnp.where(exists, lane_danger(gap, speed[ego] - speed[nearest], alongside), 2)
 
     left, same, right = level(-1), level(0), level(1)
-    speed_bin = jnp.searchsorted(jnp.asarray(SPEED_EDGES, speed.dtype), speed[ego]).astype(jnp.int32)
+    speed_bin = jnp.searchsorted(jnp.asarray(SPEED_EDGES, speed.dtype), speed[ego]).astype(
+        jnp.int32
+    )
     return ((left * LEVELS + same) * LEVELS + right) * (len(SPEED_EDGES) + 1) + speed_bin
 
 

@@ -35,6 +35,7 @@ def slow_except(cases: list, keep: set[int]) -> list:
                                              marks=pytest.mark.slow)
             for i, c in enumerate(cases)]  # fmt: skip
 
+
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
 # The PPO tests' tiny setup (IPPO, MAPPO): 2 updates of 2 envs x 8 steps; 3-step episodes,

@@ -56,8 +56,10 @@ def test_a2c_update_is_a2cs_loss_gradient_step(tiny_fns):
         pi, value = network.apply(params, traj.obs)
         mean = lambda x: jnp.sum(x * mask) / count  # noqa: E731
         policy = -mean(adv * pi.log_prob(traj.action))
-        return policy + TINY.vf_coef * 0.5 * mean(jnp.square(value - targets)) - (
-            TINY.ent_coef * mean(pi.entropy())
+        return (
+            policy
+            + TINY.vf_coef * 0.5 * mean(jnp.square(value - targets))
+            - (TINY.ent_coef * mean(pi.entropy()))
         )
 
     params = state.train_state.params

@@ -218,3 +218,17 @@ def test_dqn_learns_highway_fast():
     greedy, idle = results["greedy"], results["idle"]
     assert greedy["return"] > idle["return"] + 5.0, results
     assert greedy["crash_rate"] < idle["crash_rate"] - 0.3, results
+
+
+def test_cnn_q_network_trains_on_occupancy_grids():
+    """network='cnn' on OccupancyGrid (features, x, y): convolutions over the grid, the
+    whole loop in jit; an observation without three axes is refused before compiling."""
+    config = dataclasses.replace(TINY, observation="OccupancyGrid", network="cnn")
+    out = jax.jit(dqn.make_train(config))(jax.random.key(0))
+    params = out["runner_state"].train_state.params["params"]
+    assert params["Conv_0"]["kernel"].shape == (3, 3, 4, 32)  # presence, vx, vy, on_road
+    assert np.isfinite(np.asarray(out["metrics"]["loss"])[-1])
+    obs = out["runner_state"].last_obs  # (envs, agents, features, x, y)
+    assert obs.shape == (2, 3, 4, 11, 11)
+    with pytest.raises(ValueError, match="network='cnn' needs an image-like observation"):
+        dqn.make_train_fns(dataclasses.replace(TINY, network="cnn"))

@@ -50,14 +50,17 @@ def test_road_is_highway_envs(env_id, dense):
 
 @pytest.mark.parametrize(
     ("env_id", "config", "policy", "seed"),
-    H.slow_except([
-        ("merge-generic-v0", {}, "random", 0),
-        ("merge-generic-v1", DENSE["merge-generic-v0"], "lanes", 1),
-        ("roundabout-generic-v0", {}, "random", 0),
-        # (seed 3, where the slow ego's steering amplifies a last-bit difference, is
-        # bit-exact mode's: tests/bit_exact_checks.py)
-        ("roundabout-generic-v1", DENSE["roundabout-generic-v0"], "random", 1),
-    ], {0, 2}),
+    H.slow_except(
+        [
+            ("merge-generic-v0", {}, "random", 0),
+            ("merge-generic-v1", DENSE["merge-generic-v0"], "lanes", 1),
+            ("roundabout-generic-v0", {}, "random", 0),
+            # (seed 3, where the slow ego's steering amplifies a last-bit difference, is
+            # bit-exact mode's: tests/bit_exact_checks.py)
+            ("roundabout-generic-v1", DENSE["roundabout-generic-v0"], "random", 1),
+        ],
+        {0, 2},
+    ),
 )
 def test_lockstep_with_highway_env(x64, env_id, config, policy, seed):
     """Every present vehicle (routes included), observation, reward and termination at

@@ -22,19 +22,22 @@ MULTI_TTC = {
 
 @pytest.mark.parametrize(
     ("env_id", "config", "seed"),
-    slow_except([
-        ("highway-v0", TTC, 0),
-        # 2 Hz: bins of 0.5 s; horizon 5 s -> 10 bins
-        (
-            "highway-fast-v0",
-            {"observation": {"type": "TimeToCollision", "horizon": 5}, "policy_frequency": 2},
-            1,
-        ),  # fmt: skip
-        ("highway-v0", MULTI_TTC, 1),
-        # Road networks whose observers have no route: connected roads, lane counts.
-        ("merge-v0", TTC, 0),
-        ("merge-generic-v1", {**TTC, "lanes_count": 3, "vehicles_count": 8}, 2),
-    ], {1, 2, 3}),
+    slow_except(
+        [
+            ("highway-v0", TTC, 0),
+            # 2 Hz: bins of 0.5 s; horizon 5 s -> 10 bins
+            (
+                "highway-fast-v0",
+                {"observation": {"type": "TimeToCollision", "horizon": 5}, "policy_frequency": 2},
+                1,
+            ),  # fmt: skip
+            ("highway-v0", MULTI_TTC, 1),
+            # Road networks whose observers have no route: connected roads, lane counts.
+            ("merge-v0", TTC, 0),
+            ("merge-generic-v1", {**TTC, "lanes_count": 3, "vehicles_count": 8}, 2),
+        ],
+        {1, 2, 3},
+    ),
 )
 def test_lockstep_observation_is_highway_envs(x64, env_id, config, seed):
     r = run_episode(env_id, config, seed, "random")
