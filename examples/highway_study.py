@@ -130,7 +130,8 @@ def train_tabular(config: tabular_q.Config, points: int):
         s = {"env_steps": int(m["env_steps"][-1]),
              "episode_return": float(m["return_sum"].sum()) / episodes,
              "crash_rate": float(m["crash_sum"].sum()) / episodes,
-             "speed": float(m["speed_sum"].sum()) / max(float(m["valid_sum"].sum()), 1.0)}  # fmt: skip
+             "speed": float(m["speed_sum"].sum()) / max(float(m["valid_sum"].sum()), 1.0),
+             }  # fmt: skip
         for k in ("env_steps", "episode_return", "crash_rate", "speed"):
             curve.setdefault(k, []).append([s[k]])
         print(f"[tabular_q {c + 1:>2}/{points}] env steps {s['env_steps']:>9,d} | "
@@ -194,7 +195,8 @@ def table(evals: dict, runs: dict, args: Args, total_s: float) -> str:
             f"| {TITLES[name]} | {e['return_mean']:.2f} +- {e['return_std']:.2f} | "
             f"{e['return_ci'][0]:.2f}-{e['return_ci'][1]:.2f} | {e['crash_rate']:.1%} "
             f"({e['crash_ci'][0]:.1%}-{e['crash_ci'][1]:.1%}) | {e['speed']:.2f} | "
-            f"{e['on_road_steps']:.1%} | {rep[0]:.2f} +- {rep[1]:.2f} | {r['compile_s']:.0f} s | {r['train_s']:.0f} s | "
+            f"{e['on_road_steps']:.1%} | {rep[0]:.2f} +- {rep[1]:.2f} | "
+            f"{r['compile_s']:.0f} s | {r['train_s']:.0f} s | "
             f"{r['env_steps_per_s']:,} |"
         )
     steps = ", ".join(f"{n} {runs[n]['env_steps']:,}" for n in evals)
@@ -218,7 +220,8 @@ def main():
               f"{e['crash_rate']:.1%} on {args.eval_episodes} episodes", flush=True)  # fmt: skip
     total_s = time.perf_counter() - t_start
     marl_benchmark.write_curves_csv(run_dir / "curves.csv", runs)
-    marl_benchmark.plot_curves(run_dir / "curves.png", runs)
+    marl_benchmark.plot_curves(run_dir / "curves.png", runs, "highway study: training episodes "
+                               "(exploring policies), one seed each")  # fmt: skip
     md = table(evals, runs, args, total_s)
     (run_dir / "results.md").write_text(md + "\n")
     summary = {"args": dataclasses.asdict(args), "total_s": round(total_s, 1), "eval": evals,

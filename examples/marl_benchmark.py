@@ -217,7 +217,10 @@ def evaluate(name: str, config, params, args: Args) -> dict:
     return out
 
 
-def plot_curves(path: Path, runs: dict) -> None:
+TITLE = "training episodes (exploring policies): mean over seeds, 95% t-interval"
+
+
+def plot_curves(path: Path, runs: dict, title: str = TITLE) -> None:
     """Mean over seeds with 95% t-bands, vs env steps (top) and wall time (bottom)."""
     import matplotlib
 
@@ -235,7 +238,7 @@ def plot_curves(path: Path, runs: dict) -> None:
                 ax.fill_between(x, lo, hi, alpha=0.25)
                 ax.set(title=title, xlabel=("env steps per seed", "training wall time [s]")[row])
     axes[0, 0].legend()
-    fig.suptitle("training episodes (exploring policies): mean over seeds, 95% t-interval")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

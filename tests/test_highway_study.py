@@ -20,7 +20,8 @@ TINY = ["--points", "2", "--eval-episodes", "4",
         "--dqn-discrete.num-envs", "8", "--dqn-discrete.batch-size", "16",
         "--dqn-discrete.learning-starts", "16", "--dqn-discrete.total-timesteps", "32",
         "--dqn-discrete.hidden-sizes", "8",
-        "--a2c.num-envs", "4", "--a2c.total-timesteps", "40", "--a2c.hidden-sizes", "8"]  # fmt: skip
+        "--a2c.num-envs", "4", "--a2c.total-timesteps", "40",
+        "--a2c.hidden-sizes", "8"]  # fmt: skip
 
 
 def load_script():
