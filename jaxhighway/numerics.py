@@ -151,16 +151,20 @@ def numpy_dot_rounding() -> str:
     return "plain"
 
 
+def two_products(x0: Array, y0: Array, x1: Array, y1: Array, mode: str) -> Array:
+    """x0 y0 + x1 y1 rounded as `mode` names it: "fma01" = fma(x0, y0, x1 y1), "fma10" =
+    fma(x1, y1, x0 y0), "plain" = each product and the sum rounded (the probes' names)."""
+    if mode == "fma01":
+        return fma(x0, y0, x1 * y1)
+    if mode == "fma10":
+        return fma(x1, y1, x0 * y0)
+    return x0 * y0 + x1 * y1
+
+
 def dot2(x0: Array, x1: Array, y0: Array, y1: Array, exact: bool = False) -> Array:
     """x0 y0 + x1 y1; with `exact`, rounded as this machine's NumPy rounds a 2-vector
     `np.dot` (`numpy_dot_rounding`)."""
-    if exact:
-        mode = numpy_dot_rounding()
-        if mode == "fma10":
-            return fma(x1, y1, x0 * y0)
-        if mode == "fma01":
-            return fma(x0, y0, x1 * y1)
-    return x0 * y0 + x1 * y1
+    return two_products(x0, y0, x1, y1, numpy_dot_rounding() if exact else "plain")
 
 
 @functools.cache
@@ -234,13 +238,7 @@ def numpy_matvec_rounding() -> str:
 def matvec2(m0: Array, m1: Array, p0: Array, p1: Array, exact: bool = False) -> Array:
     """One row (m0, m1) of a 2 x 2 `np.array(M) @ p`, m0 p0 + m1 p1; with `exact`,
     rounded as this machine's NumPy matmul rounds it (`numpy_matvec_rounding`)."""
-    if exact:
-        mode = numpy_matvec_rounding()
-        if mode == "fma01":
-            return fma(m0, p0, m1 * p1)
-        if mode == "fma10":
-            return fma(m1, p1, m0 * p0)
-    return m0 * p0 + m1 * p1
+    return two_products(m0, p0, m1, p1, numpy_matvec_rounding() if exact else "plain")
 
 
 @functools.cache
@@ -266,10 +264,4 @@ def numpy_matmul_rounding() -> str:
 def matmul2(m0: Array, m1: Array, p0: Array, p1: Array, exact: bool = False) -> Array:
     """An entry m0 p0 + m1 p1 of a small NumPy matrix-matrix product; with `exact`,
     rounded as this machine's NumPy rounds it (`numpy_matmul_rounding`)."""
-    if exact:
-        mode = numpy_matmul_rounding()
-        if mode == "fma01":
-            return fma(m0, p0, m1 * p1)
-        if mode == "fma10":
-            return fma(m1, p1, m0 * p0)
-    return m0 * p0 + m1 * p1
+    return two_products(m0, p0, m1, p1, numpy_matmul_rounding() if exact else "plain")

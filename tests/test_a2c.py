@@ -73,6 +73,7 @@ def test_a2c_update_is_a2cs_loss_gradient_step(tiny_fns):
     assert traj.action.shape == (TINY.num_steps, TINY.num_envs * TINY.controlled_vehicles, 2)
 
 
+@pytest.mark.slow  # the default suite's time budget (the A2C update test trains continuously)
 def test_continuous_ppo_trains_inside_jit_and_vmap_deterministically():
     config = ippo.Config(**{**PPO_TINY_SETUP, "action": "ContinuousAction"})
     train = jax.jit(jax.vmap(ippo.make_train(config)))

@@ -42,6 +42,7 @@ def test_float32_episode_statistics_match_float64():
     assert abs(par["mean_speed"]["diff"]) < 1e-3, par["mean_speed"]
 
 
+@pytest.mark.slow  # the default suite's time budget: a power check of the tests themselves
 def test_episode_statistics_detect_a_density_change():
     """Denser traffic (vehicles_density 1.5 instead of 1) must be rejected by the same tests."""
     env_id, config = st.CONFIGS["highway-fast-v0"]
