@@ -25,7 +25,6 @@ and curves.png (training return, crash rate and speed vs env steps and wall time
 """
 
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -219,19 +218,11 @@ def main():
         print(f"{name}: greedy return {e['return_mean']:.2f} +- {e['return_std']:.2f}, crash "
               f"{e['crash_rate']:.1%} on {args.eval_episodes} episodes", flush=True)  # fmt: skip
     total_s = time.perf_counter() - t_start
-    marl_benchmark.write_curves_csv(run_dir / "curves.csv", runs)
     marl_benchmark.plot_curves(run_dir / "curves.png", runs, "highway study: training episodes "
                                "(exploring policies), one seed each")  # fmt: skip
-    md = table(evals, runs, args, total_s)
-    (run_dir / "results.md").write_text(md + "\n")
     summary = {"args": dataclasses.asdict(args), "total_s": round(total_s, 1), "eval": evals,
-               "reported": REPORTED,
-               "train": {k: {t: v for t, v in r.items() if t not in ("curve", "wall_s")}
-                         for k, r in runs.items()}}  # fmt: skip
-    to_json = lambda x: x.tolist() if isinstance(x, np.ndarray) else float(x)  # noqa: E731
-    (run_dir / "results.json").write_text(json.dumps(summary, indent=2, default=to_json))
-    print(md)
-    print(f"wrote {run_dir}")
+               "reported": REPORTED}  # fmt: skip
+    marl_benchmark.write_results(run_dir, runs, table(evals, runs, args, total_s), summary)
 
 
 if __name__ == "__main__":

@@ -288,6 +288,20 @@ def table(args: Args, runs: dict, evals: dict, total_s: float) -> str:
     return "\n".join(lines)
 
 
+def write_results(run_dir: Path, runs: dict, md: str, summary: dict) -> None:
+    """curves.csv, results.md and results.json (`summary` plus each run's timings) into
+    `run_dir`, and the table on stdout."""
+    write_curves_csv(run_dir / "curves.csv", runs)
+    (run_dir / "results.md").write_text(md + "\n")
+    train = {k: {t: v for t, v in r.items() if t not in ("curve", "wall_s")}
+             for k, r in runs.items()}  # fmt: skip
+    to_json = lambda x: x.tolist() if isinstance(x, np.ndarray) else float(x)  # noqa: E731
+    text = json.dumps({**summary, "train": train}, indent=2, default=to_json)
+    (run_dir / "results.json").write_text(text)
+    print(md)
+    print(f"wrote {run_dir}")
+
+
 def main():
     t_start = time.perf_counter()
     args = tyro.cli(Args)
@@ -305,21 +319,10 @@ def main():
         evals[name] = evaluate(name, config, params, args)
         evaluation.save_checkpoint(run_dir / name, config, params)
     total_s = time.perf_counter() - t_start
-    write_curves_csv(run_dir / "curves.csv", runs)
     plot_curves(run_dir / "curves.png", runs)
-    md = table(args, runs, evals, total_s)
-    (run_dir / "results.md").write_text(md + "\n")
-    summary = {
-        "args": dataclasses.asdict(args), "num_devices": num_devices,
-        "total_s": round(total_s, 1),
-        "train": {k: {t: v for t, v in r.items() if t not in ("curve", "wall_s")}
-                  for k, r in runs.items()},
-        "eval": evals,
-    }  # fmt: skip
-    to_json = lambda x: x.tolist() if isinstance(x, np.ndarray) else float(x)  # noqa: E731
-    (run_dir / "results.json").write_text(json.dumps(summary, indent=2, default=to_json))
-    print(md)
-    print(f"wrote {run_dir}")
+    summary = {"args": dataclasses.asdict(args), "num_devices": num_devices,
+               "total_s": round(total_s, 1), "eval": evals}  # fmt: skip
+    write_results(run_dir, runs, table(args, runs, evals, total_s), summary)
 
 
 if __name__ == "__main__":
