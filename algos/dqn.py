@@ -29,10 +29,9 @@ Differences from PureJaxRL:
 """
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any, Literal, NamedTuple
 
-import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -43,6 +42,7 @@ from flax.training.train_state import TrainState
 import jaxhighway
 from algos import parallel, replay
 from algos.common import EnvId, RunConfig, env_config, make_env, track_episodes  # noqa: F401
+from algos.networks import QNetwork
 from jaxhighway.config import resolve_config
 
 NAME = "dqn"
@@ -123,31 +123,6 @@ class Config(RunConfig):
         if self.multi_agent:
             return None  # 10 on the highway (`common.vehicles_count`)
         return resolve_config(self.resolved_env_id).get("vehicles_count")
-
-
-class QNetwork(nn.Module):
-    """MLP on the flattened observation (its last `obs_ndim` axes) -> one Q-value per
-    action; with `cnn`, two convolutions first over the observation's last two axes, its
-    first (of three) the channels."""
-
-    action_dim: int
-    hidden_sizes: Sequence[int] = (256, 256)
-    obs_ndim: int = 2
-    cnn: bool = False
-
-    @nn.compact
-    def __call__(self, x):
-        batch = x.shape[: x.ndim - self.obs_ndim]
-        if self.cnn:
-            x = jnp.moveaxis(x.reshape((-1, *x.shape[x.ndim - 3 :])), 1, -1)  # NHWC
-            x = nn.relu(nn.Conv(32, (3, 3), padding="SAME")(x))
-            x = nn.relu(nn.Conv(64, (3, 3), strides=(2, 2), padding="SAME")(x))
-            x = x.reshape((*batch, -1))
-        else:
-            x = x.reshape((*batch, -1))
-        for width in self.hidden_sizes:
-            x = nn.relu(nn.Dense(width)(x))
-        return nn.Dense(self.action_dim)(x)
 
 
 def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> QNetwork:

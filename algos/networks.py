@@ -1,6 +1,7 @@
-"""The PPO learners' networks: an MLP with orthogonal init, and the actor-critic of IPPO,
-MAPPO and A2C (PureJaxRL's layout: separate actor and critic MLPs), with a categorical
-head for discrete actions or a diagonal Gaussian for ContinuousAction."""
+"""The learners' networks: an MLP with orthogonal init and the actor-critic of IPPO, MAPPO
+and A2C (PureJaxRL's layout: separate actor and critic MLPs), with a categorical head for
+discrete actions or a diagonal Gaussian for ContinuousAction; DQN's Q-network (an MLP,
+optionally after two convolutions)."""
 
 from collections.abc import Sequence
 
@@ -73,3 +74,28 @@ class ActorCritic(nn.Module):
         """Critic only, (..., *critic input shape) -> (...)."""
         ndim = self.obs_ndim if self.critic_ndim is None else self.critic_ndim
         return self.critic(x.reshape((*x.shape[: x.ndim - ndim], -1)))[..., 0]
+
+
+class QNetwork(nn.Module):
+    """MLP on the flattened observation (its last `obs_ndim` axes) -> one Q-value per
+    action; with `cnn`, two convolutions first over the observation's last two axes, its
+    first (of three) the channels."""
+
+    action_dim: int
+    hidden_sizes: Sequence[int] = (256, 256)
+    obs_ndim: int = 2
+    cnn: bool = False
+
+    @nn.compact
+    def __call__(self, x):
+        batch = x.shape[: x.ndim - self.obs_ndim]
+        if self.cnn:
+            x = jnp.moveaxis(x.reshape((-1, *x.shape[x.ndim - 3 :])), 1, -1)  # NHWC
+            x = nn.relu(nn.Conv(32, (3, 3), padding="SAME")(x))
+            x = nn.relu(nn.Conv(64, (3, 3), strides=(2, 2), padding="SAME")(x))
+            x = x.reshape((*batch, -1))
+        else:
+            x = x.reshape((*batch, -1))
+        for width in self.hidden_sizes:
+            x = nn.relu(nn.Dense(width)(x))
+        return nn.Dense(self.action_dim)(x)
