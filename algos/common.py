@@ -14,7 +14,7 @@ from jaxhighway.behaviors import CLASS_NAMES, CLASS_PATHS, class_id
 EnvId = Literal[
     "highway-v0", "highway-fast-v0", "merge-v0", "merge-v1", "merge-generic-v0",
     "merge-generic-v1", "roundabout-v0", "roundabout-v1", "roundabout-generic-v0",
-    "roundabout-generic-v1", "exit-v0", "exit-v1",
+    "roundabout-generic-v1", "exit-v0", "exit-v1", "two-way-v0", "u-turn-v0", "u-turn-v1",
 ]  # fmt: skip
 
 

@@ -145,8 +145,8 @@ def make_train_fns(config: Config, env, env_params, num_states: int) -> TrainFns
             f"{tuple(env.observation_shape)}"
         )
     num_iterations = config.total_timesteps // num_envs
-    agent_axis = (lambda x: x.reshape((num_envs, num_agents))) if not env.multi_agent else (
-        lambda x: x
+    agent_axis = (
+        (lambda x: x.reshape((num_envs, num_agents))) if not env.multi_agent else (lambda x: x)
     )
     env_action = (lambda a: a[:, 0]) if not env.multi_agent else (lambda a: a)
 

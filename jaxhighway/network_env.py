@@ -39,7 +39,12 @@ from jaxhighway.params import (
 from jaxhighway.road_following import topology
 from jaxhighway.routes import RouteTable, destination_direction
 from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
-from jaxhighway.time_to_collision import connected_roads, observe_ttc_network
+from jaxhighway.time_to_collision import (
+    connected_along_route,
+    connected_road_layers,
+    observe_ttc_network,
+    roads_leaving_end,
+)
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -65,6 +70,9 @@ class NetworkParams:
         policy_frequency: [Hz], static.
         episode_step_cap: static bound on an episode's steps where there is no time
             limit (for fixed-length rollouts and gymnax's `max_steps_in_episode`).
+        truncate_at_step_cap: static, whether episodes are truncated after
+            `episode_step_cap` steps (an id registered with gymnasium's TimeLimit and no
+            time limit of its own: two-way-v0).
     """
 
     lanes: LaneTable
@@ -79,6 +87,7 @@ class NetworkParams:
     spawn: dict[str, Array]
     policy_frequency: float = struct.field(pytree_node=False, default=1)
     episode_step_cap: int = struct.field(pytree_node=False, default=200)
+    truncate_at_step_cap: bool = struct.field(pytree_node=False, default=False)
 
     @property
     def max_steps_in_episode(self) -> Array:
@@ -181,14 +190,9 @@ class NetworkEnv(Env):
         self.spec = spec
         # Whether a spawn may leave traffic slots empty (`Vehicles.present`).
         self.partial_spawn = bool(getattr(scenario, "partial_spawn", False))
-        self.connected_roads = None
-        if config.obs_type == "TimeToCollision":
-            if route_table is not None:  # highway-env follows the observer's route
-                raise NotImplementedError(
-                    f"TimeToCollision on {config.env_id}, whose vehicles follow routes, is "
-                    "not supported yet"
-                )
-            self.connected_roads = jnp.asarray(connected_roads(spec))
+        # TimeToCollision's road search (host constants; see `connected_along_route`).
+        self.road_layers = connected_road_layers(spec)
+        self.roads_leaving_end = roads_leaving_end(spec)
         self.connected_lanes = bool(resolved["neighbour_vehicles_connected_lanes"])
         self.topology = topology(spec, self.connected_lanes, float_dtype())
         super().__init__(config, resolved, checked, bit_exact)
@@ -216,8 +220,8 @@ class NetworkEnv(Env):
             def one(observer):
                 return observe_ttc_network(
                     state.vehicles, observer, int(self.controlled[0]), params.lanes,
-                    self.topology, self.connected_roads, params.target_speeds, c.ttc_bins,
-                    c.policy_frequency, self.bit_exact,
+                    self.topology, self._connected_roads(state.vehicles, observer),
+                    params.target_speeds, c.ttc_bins, c.policy_frequency, self.bit_exact,
                 )  # fmt: skip
 
             obs = jax.vmap(one)(observers)
@@ -226,6 +230,18 @@ class NetworkEnv(Env):
                 state.vehicles, params, observers
             )
         return obs if self.multi_agent else obs[0]
+
+    def _connected_roads(self, v: Vehicles, observer: Array) -> Array:
+        """(D,) bool: the roads TimeToCollision searches for the observer (along its
+        route where the vehicles have routes)."""
+        road = self.topology.road[v.lane_index[observer]]
+        layers = jnp.asarray(self.road_layers)
+        if v.route is None:
+            return layers[-1, road]
+        return connected_along_route(
+            v.route.roads[observer], v.route.head[observer], road, layers,
+            jnp.asarray(self.roads_leaving_end),
+        )  # fmt: skip
 
     def _observe_one(self, v: Vehicles, params: NetworkParams, observer: Array) -> Array:
         """Source: highway_env/envs/common/observation.py::KinematicObservation.observe,
@@ -331,6 +347,8 @@ class NetworkEnv(Env):
         reward = self.scenario.reward(components, params)
         terminated = self.scenario.terminated(self, vehicles, params)
         time_up = time >= params.duration
+        if params.truncate_at_step_cap:
+            time_up = time_up | (state.steps >= params.episode_step_cap * c.n_frames)
         episode_terminated, truncated = episode_end(terminated, time_up, c)
         controlled = self.controlled
         info = {

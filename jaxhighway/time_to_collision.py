@@ -41,17 +41,68 @@ def connected_roads(spec, depth: int = 3) -> np.ndarray:
 
     Source: highway_env/road/road.py::RoadNetwork.is_connected_road
     """
+    return connected_road_layers(spec, depth)[depth]
+
+
+def connected_road_layers(spec, depth: int = 3) -> np.ndarray:
+    """(depth + 1, D, D) bool: `connected_roads` at each search depth 0..depth."""
+    leads = roads_leaving_end(spec)
     roads = list(spec.roads)
-    leaving = {}
-    for f, t in roads:
-        leaving.setdefault(f, []).append((f, t))
+    base = np.array([[b == a or b[1] == a[0] for b in roads] for a in roads], bool)
+    layers = [base]
+    for _ in range(depth):
+        reached = (leads.astype(np.int32) @ layers[-1].astype(np.int32)) > 0
+        layers.append(base | reached)
+    return np.stack(layers)
 
-    def connected(road, other, d):
-        if other == road or other[1] == road[0]:
-            return True
-        return d > 0 and any(connected(nxt, other, d - 1) for nxt in leaving.get(road[1], []))
 
-    return np.array([[connected(a, b, depth) for b in roads] for a in roads], bool)
+def roads_leaving_end(spec) -> np.ndarray:
+    """(D, D) bool: road j starts where road i ends (`graph[to_i]`)."""
+    roads = list(spec.roads)
+    return np.array([[b[0] == a[1] for b in roads] for a in roads], bool)
+
+
+def connected_along_route(
+    route_roads: Array, head: Array, road: Array, layers: Array, leads: Array
+) -> Array:
+    """(D,) bool: the roads "connected" to `road` for an observer following a route
+    (`RoadNetwork.is_connected_road(lane, other, route, depth=3)`): where the route's
+    head is the observer's road it is skipped, where it continues from the road's end the
+    search follows it alone, elsewhere every road leaving the end is searched.
+
+    Computed as a table over (route position, road) per depth, from the route's end back
+    to its head (the recursion's states are (road, route suffix, depth)).
+
+    Args:
+        route_roads: (R,) int road ids of the route, -1 past its end.
+        head: () int index of its current head (`Route.head`; R or more: empty).
+        road: () int the observer's road.
+        layers: (depth + 1, D, D) `connected_road_layers` (the empty-route results).
+        leads: (D, D) `roads_leaving_end`.
+
+    Source: highway_env/road/road.py::RoadNetwork.is_connected_road
+    """
+    depth = layers.shape[0] - 1
+    length = route_roads.shape[0]
+    base = layers[0]
+    road_ids = jnp.arange(base.shape[0])
+    leads_f = leads.astype(jnp.float32)
+    previous = [base] * (length + 1)  # depth 0: the route is not read
+    for d in range(1, depth + 1):
+        current = [None] * length + [layers[d]]
+        for h in reversed(range(length)):
+            nonempty = route_roads[h] >= 0
+            r = jnp.maximum(route_roads[h], 0)
+            skip = nonempty & (road_ids == r)  # (D,) the route starts on this road
+            follow = nonempty & leads[:, r]  # it continues from this road's end
+            followed = base | previous[h + 1][r][None, :]
+            searched = base | ((leads_f @ previous[h].astype(jnp.float32)) > 0)
+            current[h] = jnp.where(
+                skip[:, None], current[h + 1], jnp.where(follow[:, None], followed, searched)
+            )
+        previous = current
+    table = jnp.stack(previous)  # (R + 1, D, D)
+    return table[jnp.minimum(head, length), road]
 
 
 def ttc_window(
@@ -157,16 +208,18 @@ def observe_ttc_network(
     policy_frequency: float,
     exact: bool = False,
 ) -> Array:
-    """TimeToCollision observation of one observer on a road network whose observers
-    have no route, (3, 3, bins) float32: vehicles count on the observer's road, a road
-    ending where it starts, or such roads up to 3 roads ahead (`connected`, (D, D)); a
-    vehicle on a road with as many lanes as the observer's marks its own lane id, one on
-    another road every lane; the grid is as wide as the first controlled vehicle's road.
+    """TimeToCollision observation of one observer on a road network, (3, 3, bins)
+    float32: vehicles count on the roads `connected` to the observer's (its road, a road
+    ending where it starts, or such roads up to 3 roads ahead, along its route where it
+    has one: `connected_roads`, `connected_along_route`); a vehicle on a road with as many
+    lanes as the observer's marks its own lane id, one on another road every lane; the
+    grid is as wide as the first controlled vehicle's road.
 
     Args:
         vehicles, observer, target_speeds, bins, policy_frequency, exact: as `observe_ttc`.
         first_agent: slot of the first controlled vehicle (highway-env's `env.vehicle`).
         lanes: the `LaneTable`; topo: the `RoadTopology`.
+        connected: (D,) bool, the roads connected to the observer's.
 
     Source: highway_env/envs/common/finite_mdp.py::compute_ttc_grid
     """
@@ -178,7 +231,7 @@ def observe_ttc_network(
     projected = v.speed * dot2(direction[:, 0], direction[:, 1], d_obs[0], d_obs[1], exact)
     road = topo.road[v.lane_index]  # (N,)
     count = topo.road_count[road]
-    candidate = (jnp.arange(v.speed.shape[0]) != observer) & connected[road[observer], road]
+    candidate = (jnp.arange(v.speed.shape[0]) != observer) & connected[road]
     if v.present is not None:
         candidate = candidate & v.present
     target_lane = jnp.where(count == count[observer], topo.lane_local[v.lane_index], -1)

@@ -9,6 +9,7 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --bit-exact --seeds 200
     python -m parity --suite merge-v0 merge-v1 --policy random lanes --seeds 200
     python -m parity --suite roundabout-v0 roundabout-v1 --bit-exact --seeds 200
+    python -m parity --suite two-way-v0 u-turn-v0 u-turn-v1 --policy random lanes --seeds 200
     python -m parity --suite highway-linear highway-mixture --bit-exact --seeds 200
 
 With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
@@ -210,6 +211,14 @@ SUITE = {
     "exit-v1": ("exit-v1", {}),
     # highway-env drives several controlled vehicles on exit-v0 itself.
     "exit-multi-agent": ("exit-v0", multi_agent_config(3, None, "exit-v0")),
+    # TimeToCollision along the observers' routes.
+    "roundabout-ttc": ("roundabout-v0", {"observation": {"type": "TimeToCollision"}}),
+    "exit-ttc": ("exit-v0", {"observation": {"type": "TimeToCollision"}}),
+    "two-way-v0": ("two-way-v0", {}),
+    "two-way-kinematics": ("two-way-v0", {"observation": {"type": "Kinematics"}}),
+    "u-turn-v0": ("u-turn-v0", {}),
+    "u-turn-v1": ("u-turn-v1", {}),
+    "u-turn-kinematics": ("u-turn-v0", {"observation": {"type": "Kinematics"}}),
 }
 
 

@@ -28,7 +28,7 @@ jax.config.update("jax_enable_x64", True)
 
 import jaxhighway  # noqa: E402
 
-DEFAULT_IDS = ("highway-v0", "merge-v0", "roundabout-v0", "exit-v0")
+DEFAULT_IDS = ("highway-v0", "merge-v0", "roundabout-v0", "exit-v0", "two-way-v0", "u-turn-v0")
 
 
 def compare_reset(

@@ -28,6 +28,9 @@ HIGHWAY_ENV_IDS = {
     "ConnectedLaneRoundaboutEnv": "roundabout-v1",
     "ExitEnv": "exit-v0",
     "ConnectedLaneExitEnv": "exit-v1",
+    "TwoWayEnv": "two-way-v0",
+    "UTurnEnv": "u-turn-v0",
+    "ConnectedLaneUTurnEnv": "u-turn-v1",
 }
 
 

@@ -35,6 +35,9 @@ MULTI_TTC = {
             # Road networks whose observers have no route: connected roads, lane counts.
             ("merge-v0", TTC, 0),
             ("merge-generic-v1", {**TTC, "lanes_count": 3, "vehicles_count": 8}, 2),
+            # Observers following routes (u-turn-v0's in tests/test_two_way_u_turn.py).
+            ("roundabout-v0", TTC, 2),
+            ("exit-v0", TTC, 1),
         ],
         {1, 2, 3},
     ),
@@ -99,10 +102,42 @@ def test_bad_config_is_refused_before_tracing(config, error, match):
         jaxhighway.make("highway-v0", config)
 
 
-def test_not_yet_where_observers_follow_routes():
-    for env_id in ("roundabout-v0", "exit-v0"):
-        with pytest.raises(NotImplementedError, match="TimeToCollision"):
-            jaxhighway.make(env_id, TTC)
+def test_connected_roads_along_routes_are_highway_envs():
+    """`connected_along_route` against `RoadNetwork.is_connected_road(l, other, route,
+    depth=3)` on roundabout-v0's network: planned routes (each start lane, each
+    destination), every head position (popped routes), every observer road and other
+    road, in one jitted vmap."""
+    from jaxhighway.routes import NO_ID
+    from jaxhighway.scenarios.roundabout import DESTINATIONS
+    from jaxhighway.time_to_collision import connected_along_route
+
+    network = _highway_env_of("roundabout-v0").unwrapped.road.network
+    env = jaxhighway.make("roundabout-v0")[0]
+    spec, table = env.spec, env.route_table
+    roads, ids = np.asarray(table.roads), np.asarray(table.lane_ids)
+    cases, expected = [], []
+    rng = np.random.default_rng(0)
+    for lane in rng.choice(spec.num_lanes, 12, replace=False):
+        for d in range(len(DESTINATIONS)):
+            pairs = zip(roads[lane, d], ids[lane, d], strict=True)
+            route = [(*spec.roads[r], None if i == NO_ID else int(i)) for r, i in pairs if r >= 0]
+            for head in range(len(route) + 1):
+                for road in range(len(spec.roads)):
+                    cases.append((roads[lane, d], head, road))
+                    expected.append([
+                        network.is_connected_road((*spec.roads[road], 0), (*other, 0),
+                                                  route=route[head:], depth=3)
+                        for other in spec.roads
+                    ])  # fmt: skip
+    route_roads, heads, observer_roads = (np.array(c) for c in zip(*cases, strict=True))
+    ours = jax.jit(
+        jax.vmap(connected_along_route, in_axes=(0, 0, 0, None, None)),
+    )(route_roads, heads, observer_roads, jnp.asarray(env.road_layers),
+      jnp.asarray(env.roads_leaving_end))  # fmt: skip
+    expected = np.array(expected)
+    without_route = env.road_layers[-1][observer_roads]
+    assert (expected != without_route).any()  # the routes matter in these cases
+    np.testing.assert_array_equal(np.asarray(ours), expected)
 
 
 @pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0"])

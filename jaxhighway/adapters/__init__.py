@@ -31,6 +31,9 @@ GYMNASIUM_IDS = {
     "jaxhighway/roundabout-generic-v1": "roundabout-generic-v1",
     "jaxhighway/exit-v0": "exit-v0",
     "jaxhighway/exit-v1": "exit-v1",
+    "jaxhighway/two-way-v0": "two-way-v0",
+    "jaxhighway/u-turn-v0": "u-turn-v0",
+    "jaxhighway/u-turn-v1": "u-turn-v1",
 }
 
 _LAZY = {

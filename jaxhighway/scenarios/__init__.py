@@ -12,8 +12,11 @@ from jaxhighway.scenarios.merge import MERGE
 from jaxhighway.scenarios.merge_generic import MERGE_GENERIC
 from jaxhighway.scenarios.roundabout import ROUNDABOUT
 from jaxhighway.scenarios.roundabout_generic import ROUNDABOUT_GENERIC
+from jaxhighway.scenarios.two_way import TWO_WAY
+from jaxhighway.scenarios.u_turn import U_TURN
 
-SCENARIOS = (HIGHWAY, MERGE, MERGE_GENERIC, ROUNDABOUT, ROUNDABOUT_GENERIC, EXIT)
+SCENARIOS = (HIGHWAY, MERGE, MERGE_GENERIC, ROUNDABOUT, ROUNDABOUT_GENERIC, EXIT, TWO_WAY,
+             U_TURN)  # fmt: skip
 ENV_IDS = tuple(env_id for scenario in SCENARIOS for env_id in scenario.ids)
 
 
