@@ -106,8 +106,7 @@ def _case(
     }
 
 
-# Benchmarked setups: name -> _case(...). A new jaxhighway scenario is one line here, e.g.
-#   "two-way-v0": _case("two-way-v0", envpool_side_task="TwoWay-v0"),
+# Benchmarked setups: name -> _case(...). A new jaxhighway scenario is one line here
 # (then tune highway_env_steps and steps as for merge-v0 below).
 #
 # Default scan length T (``steps``) per num_envs. A timed run is num_envs * T env-steps.
@@ -151,9 +150,15 @@ ENV_CASES: dict[str, dict[str, Any]] = {
     "roundabout-v0": _case("roundabout-v0", envpool_side_task="Roundabout-v0", **MERGE_TUNING),
     "roundabout-v1": _case("roundabout-v1", envpool_side_task="Roundabout-v1", **MERGE_TUNING),
     "exit-v0": _case("exit-v0", envpool_side_task="Exit-v0", **MERGE_TUNING),
-    # EnvPool has no generic variants: highway-env is the only peer.
-    "merge-generic-v0": _case("merge-generic-v0", **MERGE_TUNING),
-    "roundabout-generic-v0": _case("roundabout-generic-v0", **MERGE_TUNING),
+    "two-way-v0": _case("two-way-v0", envpool_side_task="TwoWay-v0", **MERGE_TUNING),
+    "u-turn-v0": _case("u-turn-v0", envpool_side_task="UTurn-v0", **MERGE_TUNING),
+    "u-turn-v1": _case("u-turn-v1", envpool_side_task="UTurn-v1", **MERGE_TUNING),
+    "merge-generic-v0": _case(
+        "merge-generic-v0", envpool_side_task="MergeGeneric-v0", **MERGE_TUNING
+    ),
+    "roundabout-generic-v0": _case(
+        "roundabout-generic-v0", envpool_side_task="RoundaboutGeneric-v0", **MERGE_TUNING
+    ),
     "highway-fast-v0-ttc": _case(
         "highway-fast-v0",
         label="highway-fast-v0, TimeToCollision observation",

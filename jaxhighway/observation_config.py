@@ -3,6 +3,7 @@
 MultiAgentObservation wrapper around them)."""
 
 import copy
+import dataclasses
 
 import numpy as np
 
@@ -12,6 +13,8 @@ from jaxhighway.config_checks import (
     _check_keys,
     _fail,
     _int,
+    _is_int,
+    _is_real,
     _pair,
     _real,
 )  # fmt: skip
@@ -70,6 +73,63 @@ MAX_LIDAR_CELLS = 2**12
 MAX_GRID_CELLS = 2**20
 MAX_GRID_FEATURES = 64
 MAX_ROAD_WAYPOINTS = 2**16
+
+# GrayscaleObservation's keys; highway-env's __init__ requires the first three (no
+# defaults), and scaling / centering_position None take the env config's.
+GRAYSCALE_DEFAULTS = {
+    "type": "GrayscaleObservation",
+    "observation_shape": None,
+    "stack_size": None,
+    "weights": None,
+    "scaling": None,
+    "centering_position": None,
+}
+GRAYSCALE_REQUIRED = ("observation_shape", "stack_size", "weights")
+GRAYSCALE_EXAMPLE = (
+    '{"type": "GrayscaleObservation", "observation_shape": [128, 64], "stack_size": 4, '
+    '"weights": [0.2989, 0.5870, 0.1140], "scaling": 1.75}'
+)
+MAX_FRAME_SIDE = 4096  # [px]
+MAX_STACK = 64
+
+
+@dataclasses.dataclass(frozen=True)
+class GrayscaleConfig:
+    """The GrayscaleObservation's options (static), resolved from highway-env's keys.
+
+    Attributes:
+        width, height: frame size [px] (`observation_shape` = (width, height)).
+        stack_size: frames kept, the newest last.
+        weights: (r, g, b) weights of the gray level, clip(rgb . weights, 0, 255) as
+            uint8 (truncated).
+        scaling: [px/m]; centering: (cx, cy) the observer's position as fractions of
+            the frame (the env config's `scaling` and `centering_position` unless set).
+    """
+
+    width: int
+    height: int
+    stack_size: int
+    weights: tuple[float, float, float]
+    scaling: float
+    centering: tuple[float, float]
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(stack_size, width, height): highway-env's x-major frames."""
+        return (self.stack_size, self.width, self.height)
+
+
+def grayscale_config(obs: dict, cfg: dict) -> GrayscaleConfig:
+    """The `GrayscaleConfig` of a resolved observation dict `obs` in env config `cfg`."""
+    width, height = obs["observation_shape"]
+    scaling = obs["scaling"] if obs["scaling"] is not None else cfg["scaling"]
+    centering = obs["centering_position"] or cfg["centering_position"]
+    return GrayscaleConfig(
+        width=int(width), height=int(height), stack_size=int(obs["stack_size"]),
+        weights=tuple(float(w) for w in obs["weights"]), scaling=float(scaling),
+        centering=(float(centering[0]), float(centering[1])),
+    )  # fmt: skip
+
 
 # highway-env's type names, to tell an unsupported type from a misspelt one.
 HIGHWAY_ENV_OBSERVATIONS = (
@@ -209,6 +269,43 @@ def _resolve_lidar(inner: dict) -> dict:
     return cfg
 
 
+def _resolve_grayscale(inner: dict) -> dict:
+    where = "observation"
+    _check_keys(inner, GRAYSCALE_DEFAULTS, where)
+    cfg = {**copy.deepcopy(GRAYSCALE_DEFAULTS), **inner}
+    missing = [k for k in GRAYSCALE_REQUIRED if cfg[k] is None]
+    if missing:
+        raise ValueError(
+            f"observation GrayscaleObservation needs {missing} (highway-env has no defaults "
+            f"for {list(GRAYSCALE_REQUIRED)}); for example {GRAYSCALE_EXAMPLE}"
+        )
+    shape = cfg["observation_shape"]
+    if (
+        isinstance(shape, str | bytes | dict)
+        or not hasattr(shape, "__len__")
+        or len(shape) != 2
+        or not all(_is_int(v) and 1 <= v <= MAX_FRAME_SIDE for v in shape)
+    ):
+        _fail(where, "observation_shape", shape,
+              f"it must be [width, height], two ints in [1, {MAX_FRAME_SIDE}] [px]")  # fmt: skip
+    cfg["observation_shape"] = [int(v) for v in shape]
+    cfg["stack_size"] = _int(cfg, "stack_size", 1, MAX_STACK, where)
+    weights = cfg["weights"]
+    if (
+        isinstance(weights, str | bytes | dict)
+        or not hasattr(weights, "__len__")
+        or len(weights) != 3
+        or not all(_is_real(w) for w in weights)
+    ):
+        _fail(where, "weights", weights, "it must be [r, g, b], three finite numbers")
+    cfg["weights"] = [float(w) for w in weights]
+    if cfg["scaling"] is not None:
+        cfg["scaling"] = _real(cfg, "scaling", positive=True, where=where)
+    if cfg["centering_position"] is not None:
+        cfg["centering_position"] = _pair(cfg, "centering_position", where, distinct=False)
+    return cfg
+
+
 # highway-env type name -> resolver of its options.
 OBSERVATION_TYPES = {
     "Kinematics": _resolve_kinematics,
@@ -216,4 +313,5 @@ OBSERVATION_TYPES = {
     "TimeToCollision": _resolve_ttc,
     "OccupancyGrid": _resolve_occupancy_grid,
     "LidarObservation": _resolve_lidar,
+    "GrayscaleObservation": _resolve_grayscale,
 }

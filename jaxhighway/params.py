@@ -14,6 +14,7 @@ from flax import struct
 from jax import Array
 
 from jaxhighway.behaviors import BehaviorParams, behavior_params, mixed_traffic, mixture_of
+from jaxhighway.observation_config import GrayscaleConfig, grayscale_config
 from jaxhighway.utils import float_dtype
 
 
@@ -88,9 +89,11 @@ class EnvConfig:
             lane (global lane id) instead of its x; -1 for Kinematics.
         obs_type: "Kinematics" (also ExitObservation), "TimeToCollision" (whose grid
             has `ttc_bins` time bins) or "OccupancyGrid" (options in `occupancy_grid`);
-            "LidarObservation" (`lidar_cells`, `lidar_range`, `lidar_normalize`); for
-            the last three the Kinematics fields hold their defaults.
+            "LidarObservation" (`lidar_cells`, `lidar_range`, `lidar_normalize`) or
+            "GrayscaleObservation" (options in `grayscale`; `jaxhighway.grayscale`
+            wraps the env); for the last four the Kinematics fields hold their defaults.
         occupancy_grid: the OccupancyGrid options, None for the other types.
+        grayscale: the GrayscaleObservation options, None for the other types.
         mixed_traffic: traffic other than IDMVehicle (`jaxhighway.behaviors`): every
             vehicle carries a behaviour row and its model is selected per row.
         action_type: "DiscreteMetaAction" (MDP vehicles), "ContinuousAction" or
@@ -130,6 +133,7 @@ class EnvConfig:
     obs_type: str = "Kinematics"
     ttc_bins: int = 0
     occupancy_grid: OccupancyGridConfig | None = None
+    grayscale: GrayscaleConfig | None = None
     lidar_cells: int = 16
     lidar_range: float = 60.0
     lidar_normalize: bool = True
@@ -150,6 +154,8 @@ class EnvConfig:
             return self.occupancy_grid.shape
         if self.obs_type == "LidarObservation":
             return (self.lidar_cells, 2)
+        if self.obs_type == "GrayscaleObservation":
+            return self.grayscale.shape
         return (self.obs_vehicles_count, len(self.obs_features))
 
     @property
@@ -157,10 +163,10 @@ class EnvConfig:
         """highway-env's observation space bounds (Kinematics and OccupancyGrid:
         unbounded, as their Boxes; TimeToCollision [0, 1]; OccupancyGrid `as_image`
         [0, 255]; LidarObservation [-1, 1], or +-maximum_range without `normalize`: the
-        relative speeds may exceed it, as in highway-env)."""
+        relative speeds may exceed it, as in highway-env; GrayscaleObservation [0, 255])."""
         if self.obs_type == "TimeToCollision":
             return (0.0, 1.0)
-        if self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image:
+        if self._uint8_observation:
             return (0.0, 255.0)
         if self.obs_type == "LidarObservation":
             high = 1.0 if self.lidar_normalize else self.lidar_range
@@ -170,9 +176,14 @@ class EnvConfig:
     @property
     def observation_dtype(self) -> np.dtype:
         """The observation's dtype, highway-env's: float32, or uint8 for an OccupancyGrid
-        `as_image`."""
-        image = self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image
-        return np.dtype(np.uint8 if image else np.float32)
+        `as_image` and a GrayscaleObservation."""
+        return np.dtype(np.uint8 if self._uint8_observation else np.float32)
+
+    @property
+    def _uint8_observation(self) -> bool:
+        if self.obs_type == "GrayscaleObservation":
+            return True
+        return self.obs_type == "OccupancyGrid" and self.occupancy_grid.as_image
 
     @property
     def num_vehicles(self) -> int:
@@ -412,8 +423,9 @@ def interface_fields(cfg: dict) -> dict:
     act = cfg["action"]
     multi_act = act["type"] == "MultiAgentAction"
     act = act["action_config"] if multi_act else act
-    typed = ("TimeToCollision", "OccupancyGrid", "LidarObservation")
+    typed = ("TimeToCollision", "OccupancyGrid", "LidarObservation", "GrayscaleObservation")
     obs_type = obs["type"] if obs["type"] in typed else "Kinematics"
+    grayscale = grayscale_config(obs, cfg) if obs_type == "GrayscaleObservation" else None
     ttc_bins = 0
     grid = None
     if obs_type == "TimeToCollision":
@@ -450,6 +462,7 @@ def interface_fields(cfg: dict) -> dict:
         obs_type=obs_type,
         ttc_bins=ttc_bins,
         occupancy_grid=grid,
+        grayscale=grayscale,
         **lidar,
         multi_agent_action=multi_act,
         multi_agent_observation=multi_obs,

@@ -44,7 +44,12 @@ def make(
     resolved = resolve_config(env_id, config)
     if bit_exact:
         check_bit_exact_supported()
-    return scenario_of(env_id).build(env_id, resolved, checked, bit_exact)
+    env, params = scenario_of(env_id).build(env_id, resolved, checked, bit_exact)
+    if env.env_config.obs_type == "GrayscaleObservation":
+        from jaxhighway.grayscale import GrayscaleEnv
+
+        env = GrayscaleEnv(env)
+    return env, params
 
 
 def check_bit_exact_supported() -> None:

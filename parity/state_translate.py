@@ -247,4 +247,17 @@ def from_highway_env(
     length = None if table is None else table.roads.shape[-1]
     slots = env.env_config.num_vehicles if getattr(env, "partial_spawn", False) else None
     state = state_from_highway_env(hw_env, length, slots, env.env_config.mixed_traffic)
+    if env.env_config.obs_type == "GrayscaleObservation":
+        state = with_highway_env_frames(hw_env, state)
     return env, behaviour_params(hw_env, params), state
+
+
+def with_highway_env_frames(hw_env: Any, state: EnvState) -> EnvState:
+    """`state` with the frame stack of highway-env's GrayscaleObservation(s)."""
+    from jaxhighway.grayscale import GrayscaleState
+
+    observation = hw_env.unwrapped.observation_type
+    agents = getattr(observation, "agents_observation_types", None)
+    frames = np.stack([o.obs for o in agents]) if agents is not None else observation.obs
+    return GrayscaleState(vehicles=state.vehicles, time=state.time, steps=state.steps,
+                          frames=jnp.asarray(frames, jnp.uint8))  # fmt: skip

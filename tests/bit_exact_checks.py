@@ -1,7 +1,10 @@
 """Checks of `bit_exact` mode, run by tests/test_bit_exact.py in a process started with
 `XLA_FLAGS=--xla_cpu_max_isa=AVX` (XLA reads it once, so not in the pytest process).
 
-    XLA_FLAGS=--xla_cpu_max_isa=AVX python tests/bit_exact_checks.py
+    XLA_FLAGS=--xla_cpu_max_isa=AVX python tests/bit_exact_checks.py [--quick]
+
+`--quick` (the default suite's) runs one knife-edge per scenario family and one kinematic
+ego; without it every case runs (`pytest -m slow`).
 """
 
 import sys
@@ -107,8 +110,12 @@ def check_vmap_matches_single(num_envs: int = 3, steps: int = 5) -> None:
     print(f"vmap over {num_envs} envs: {steps} steps equal to the unbatched ones")
 
 
-def check_knife_edges() -> None:
-    for env_id, config, seed in KNIFE_EDGES:
+# One per family: the default suite's subset (the others behind `-m slow`).
+QUICK_KNIFE_EDGES = [KNIFE_EDGES[i] for i in (0, 2, 5, 8)]
+
+
+def check_knife_edges(cases=KNIFE_EDGES) -> None:
+    for env_id, config, seed in cases:
         r = run_episode(env_id, config, seed, "random", bit_exact=True)
         assert r.first_divergence is None, (env_id, seed, r.mismatches)
         assert not any(r.max_errors.values()), (env_id, seed, r.max_errors)
@@ -126,8 +133,8 @@ KINEMATIC_EGOS = [
 ]  # fmt: skip
 
 
-def check_kinematic_egos() -> None:
-    for config, policy, seed in KINEMATIC_EGOS:
+def check_kinematic_egos(cases=KINEMATIC_EGOS) -> None:
+    for config, policy, seed in cases:
         r = run_episode("highway-v0", config, seed, policy, bit_exact=True)
         assert r.first_divergence is None, (config, seed, r.mismatches)
         assert not any(r.max_errors.values()), (config, seed, r.max_errors)
@@ -146,6 +153,7 @@ if __name__ == "__main__":
     check_lane_kernels()
     check_replay_without_highway_env()
     check_vmap_matches_single()
-    check_knife_edges()
-    check_kinematic_egos()
+    quick = "--quick" in sys.argv[1:]
+    check_knife_edges(QUICK_KNIFE_EDGES if quick else KNIFE_EDGES)
+    check_kinematic_egos(KINEMATIC_EGOS[:1] if quick else KINEMATIC_EGOS)
     print("ok")

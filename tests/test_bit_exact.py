@@ -11,14 +11,24 @@ from jaxhighway.numerics import BIT_EXACT_XLA_FLAG
 pytestmark = pytest.mark.parity
 
 
-def test_bit_exact_checks_in_fma_free_process():
+def _run_checks(*args: str) -> str:
     env = {**os.environ, "XLA_FLAGS": f"{os.environ.get('XLA_FLAGS', '')} {BIT_EXACT_XLA_FLAG}"}
     script = os.path.join(os.path.dirname(__file__), "bit_exact_checks.py")
     out = subprocess.run(
-        [sys.executable, script], env=env, capture_output=True, text=True, timeout=600
+        [sys.executable, script, *args], env=env, capture_output=True, text=True, timeout=900
     )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     assert out.stdout.strip().endswith("ok")
-    # lane kernels, the replay, vmap (3), KNIFE_EDGES (10) and KINEMATIC_EGOS (3); not
-    # imported here: bit_exact_checks turns jax_enable_x64 on at import
-    assert out.stdout.count("bit-identical") == 16
+    return out.stdout
+
+
+def test_bit_exact_checks_in_fma_free_process():
+    # lane kernels, the replay, 4 knife-edges (one per scenario family) and one kinematic
+    # ego (and vmap); not imported here: bit_exact_checks turns jax_enable_x64 on at import
+    assert _run_checks("--quick").count("bit-identical") == 7
+
+
+@pytest.mark.slow
+def test_every_bit_exact_check_in_fma_free_process():
+    # lane kernels, the replay, KNIFE_EDGES (11) and KINEMATIC_EGOS (3) (and vmap)
+    assert _run_checks().count("bit-identical") == 16

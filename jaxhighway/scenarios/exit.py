@@ -100,7 +100,9 @@ def spawn_offset(spacing, speed, lanes_count: int):
 class ExitScenario:
     name = "exit"
     ids = ("exit-v0", "exit-v1")
-    observation_types = ("ExitObservation", "Kinematics", "TimeToCollision")
+    observation_types = (
+        "ExitObservation", "Kinematics", "TimeToCollision", "GrayscaleObservation",
+    )  # fmt: skip
 
     def default_config(self, env_id: str) -> dict:
         cfg = highway_defaults("highway-v0")

@@ -117,7 +117,10 @@ def spawn_vehicles(key: Array, params: EnvParams, config: EnvConfig) -> Vehicles
 
 
 class HighwayScenario:
-    observation_types = ("Kinematics", "TimeToCollision", "OccupancyGrid", "LidarObservation")
+    observation_types = (
+        "Kinematics", "TimeToCollision", "OccupancyGrid", "LidarObservation",
+        "GrayscaleObservation",
+    )  # fmt: skip
     action_types = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
     traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"

@@ -119,7 +119,7 @@ def make_road() -> tuple[RoadNetwork, list[np.ndarray]]:
 
 class MergeScenario:
     name = "merge"
-    observation_types = ("Kinematics", "TimeToCollision")
+    observation_types = ("Kinematics", "TimeToCollision", "GrayscaleObservation")
     ids = ("merge-v0", "merge-v1")
     MAX_AGENTS = len(AGENT_SPOTS)
     # No time limit in highway-env; fixed-length rollouts stop here (EnvPool's cap).

@@ -141,7 +141,7 @@ def make_road() -> RoadNetwork:
 class RoundaboutScenario:
     name = "roundabout"
     ids = ("roundabout-v0", "roundabout-v1")
-    observation_types = ("Kinematics", "TimeToCollision")
+    observation_types = ("Kinematics", "TimeToCollision", "GrayscaleObservation")
     MAX_AGENTS = len(AGENT_SPOTS)
 
     def default_config(self, env_id: str) -> dict:

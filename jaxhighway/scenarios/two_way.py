@@ -77,7 +77,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 class TwoWayScenario:
     name = "two-way"
     ids = ("two-way-v0",)
-    observation_types = ("TimeToCollision", "Kinematics")
+    observation_types = ("TimeToCollision", "Kinematics", "GrayscaleObservation")
     MAX_AGENTS = 2
 
     def default_config(self, env_id: str) -> dict:

@@ -105,7 +105,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 class UTurnScenario:
     name = "u-turn"
     ids = ("u-turn-v0", "u-turn-v1")
-    observation_types = ("TimeToCollision", "Kinematics")
+    observation_types = ("TimeToCollision", "Kinematics", "GrayscaleObservation")
     MAX_AGENTS = len(AGENT_SPOTS)
     destinations = (DESTINATION,)
 
