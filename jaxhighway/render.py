@@ -13,10 +13,11 @@ road networks (`NetworkEnv`: merge-v0, ...; straight, sine and circular lanes, o
   between lanes; nothing outside x in [0, 10000] m.
 - Vehicles: highway-env's sprite (a square of int(7 S) px holding a 5 m x 2 m body, two
   headlights in the lightened colour and a 1 px (60, 60, 60) outline), rotated by the
-  heading (headings under 2 degrees drawn straight) and centred on the vehicle's pixel,
-  painted in `road.vehicles` order (later slots on top). Colours: crashed RED
-  (255, 100, 100), controlled (MDP) vehicles GREEN (50, 200, 0), traffic (IDM) BLUE
-  (100, 200, 255).
+  heading (headings under 2 degrees drawn straight) as pygame's `transform.rotate` does
+  (its fixed-point nearest-pixel mapping, exact quarter turns) and placed as
+  `blit_rotate` places it, painted in `road.vehicles` order (later slots on top).
+  Colours: crashed RED (255, 100, 100), controlled (MDP) vehicles GREEN (50, 200, 0),
+  traffic (IDM) BLUE (100, 200, 255).
 
 Road networks (`render(state, env, params=params)`: the lane table and the obstacles live
 in the params; `network_road_layer`, `_render_network`):
@@ -35,14 +36,13 @@ in the params; `network_road_layer`, `_render_network`):
   float32 a line end or the ego can land one pixel over where highway-env's float64
   value sits within rounding of a pixel boundary.
 
-Differences from highway-env: rotated sprites are sampled per pixel (pygame rotates the
-sprite image), so pixels of turning vehicles can differ at the edges; straight vehicles,
-lane lines and the background match pixel for pixel. Trajectories, the agent display
-callback and observation overlays are not drawn.
+With x64 the frames are highway-env's pixel for pixel, turning vehicles included
+(tests/test_render.py, tests/test_grayscale.py). Trajectories, the agent display callback
+and observation overlays are not drawn.
 
 Cost: the highway's lane lines are separable (row mask x column mask); each vehicle's
-sprite is evaluated on a fixed-size patch around its pixel (36 x 36 px at S = 5.5) and the
-patches are merged with one scatter-max (later slots win), so a frame costs about
+sprite is evaluated on a fixed-size patch (int(L sqrt 2) + 1 = 54 px square at S = 5.5)
+and the patches are merged with one scatter-max (later slots win), so a frame costs about
 H * W + N * patch^2 operations and no sequential loop (about 2 ms per 600 x 150 frame of
 highway-v0 on a 2-core CPU, see bench/results/render.md). A road network's lines cost
 O(drawn sides x stripes per side x pixels per stripe) scattered points (under 1 ms per
@@ -154,20 +154,6 @@ class Camera:
         }  # fmt: skip
 
     @property
-    def sprite_center(self) -> float:
-        """Rotation centre of the sprite [px] (its side / 2)."""
-        return self.pix(LENGTH + 2 * TIRE_LENGTH) / 2
-
-    @property
-    def patch_half(self) -> int:
-        """Half side [px] of the square patch drawn around each vehicle's pixel: covers the
-        body under any rotation."""
-        x, y, w, h = self.sprite["body"]
-        c = self.sprite_center
-        reach = max(math.hypot(cx - c, cy - c) for cx in (x, x + w) for cy in (y, y + h))
-        return int(math.ceil(reach)) + 2
-
-    @property
     def stripes_count(self) -> int:
         """Stripes drawn per lane side (LaneGraphics.display): they cover
         stripes_count * 4.33 m of the lane around the frame."""
@@ -180,17 +166,6 @@ class Camera:
         pix = self.pix
         return (0, pix(OBSTACLE_LENGTH / 2 - OBSTACLE_WIDTH / 2), pix(OBSTACLE_LENGTH),
                 pix(OBSTACLE_WIDTH))  # fmt: skip
-
-    @property
-    def obstacle_sprite_center(self) -> float:
-        return self.pix(OBSTACLE_LENGTH) / 2
-
-    @property
-    def obstacle_patch_half(self) -> int:
-        x, y, w, h = self.obstacle_sprite
-        c = self.obstacle_sprite_center
-        reach = max(math.hypot(cx - c, cy - c) for cx in (x, x + w) for cy in (y, y + h))
-        return int(math.ceil(reach)) + 2
 
 
 def _check_int(name: str, value: Any) -> int:
@@ -391,66 +366,134 @@ def road_layer(focus: Array, camera: Camera) -> Array:
     return mask
 
 
-def vehicle_patches(heading: Array, camera: Camera) -> Array:
-    """(num_vehicles, P, P) int8 sprite class of each patch pixel around a vehicle's pixel:
-    0 none, 1 body, 2 headlight, 3 outline. Patch pixel (i, j) is frame pixel
-    (py - P/2 + i, px - P/2 + j) for a vehicle on pixel (py, px)."""
+def sprite_image(
+    side: int, body: tuple[int, int, int, int], lights: tuple[tuple[int, int, int, int], ...] = ()
+) -> np.ndarray:
+    """int8 (side, side) unrotated sprite (rows y, columns x): 0 transparent, 1 body, 2
+    headlight, 3 outline, drawn as VehicleGraphics.display draws its surface (the filled
+    body, the headlights, then a 1 px outline of the body)."""
+    image = np.zeros((side, side), np.int8)
+    for (x, y, w, h), value in [(body, 1), *((light, 2) for light in lights)]:
+        image[y : y + h, x : x + w] = value
+    x, y, w, h = body
+    image[y, x : x + w] = image[y + h - 1, x : x + w] = 3
+    image[y : y + h, x] = image[y : y + h, x + w - 1] = 3
+    return image
+
+
+def vehicle_image(camera: Camera) -> np.ndarray:
+    """The vehicles' unrotated sprite (`sprite_image`) at the camera's scaling."""
     rects = camera.sprite
-    lights = (rects["light_left"], rects["light_right"])
-    return _sprite_classes(heading, camera.patch_half, camera.sprite_center, rects["body"], lights)
+    side = camera.pix(LENGTH + 2 * TIRE_LENGTH)
+    return sprite_image(side, rects["body"], (rects["light_left"], rects["light_right"]))
 
 
-def obstacle_patches(heading: Array, camera: Camera) -> Array:
-    """(num_obstacles, P, P) int8 sprite class (0 none, 1 body, 3 outline) of each patch
-    pixel around an obstacle's pixel (RoadObjectGraphics.display), as `vehicle_patches`."""
-    return _sprite_classes(heading, camera.obstacle_patch_half, camera.obstacle_sprite_center,
-                           camera.obstacle_sprite, ())  # fmt: skip
+def obstacle_image(camera: Camera) -> np.ndarray:
+    """The obstacles' unrotated sprite (RoadObjectGraphics.display): body and outline."""
+    return sprite_image(camera.pix(OBSTACLE_LENGTH), camera.obstacle_sprite)
 
 
-def _sprite_classes(
-    heading: Array,
-    half: int,
-    c: float,
-    body_rect: tuple[int, int, int, int],
-    light_rects: tuple[tuple[int, int, int, int], ...],
-) -> Array:
-    """Sprite class of each pixel of a (2 half)^2 patch around each object's pixel: the
-    sprite (a filled body, headlights, a 1 px outline of the body) rotated by the heading
-    about its centre `c` [px]."""
-    d = jnp.arange(2 * half) - half + 0.5  # pixel centre offsets from the vehicle's pixel
+def rotated_sprites(heading: Array, image: np.ndarray) -> tuple[Array, Array]:
+    """Sprites rotated and placed as highway-env's `blit_rotate` does with pygame.
+
+    The image of each object is rotated by np.rad2deg(-h) degrees (h = heading, 0 within
+    2 degrees of straight) with pygame's `transform.rotate` (its angle parsed as a C
+    float; nearest-pixel inverse mapping in 16.16 fixed point onto an int(L (|cos| +
+    |sin|)) px square), and its top-left corner lands at the object's pixel plus the
+    offset `blit_rotate` computes from the rotated bounding box and pivot (pygame's
+    Vector2.rotate, in the float dtype), truncated towards zero as pygame's blit does.
+
+    Args:
+        heading: (N,) [rad].
+        image: (L, L) int8 sprite classes (`sprite_image`), static.
+
+    Returns:
+        (classes (N, P, P) int32 of the rotated image's pixels (rows, columns; 0 outside
+        it), corner (N, 2) [px] offset (x, y) of its top-left corner from the object's
+        pixel, before the truncation), with P = int(L sqrt 2) + 1.
+
+    Source: highway_env/vehicle/graphics.py::VehicleGraphics.blit_rotate; pygame-ce's
+    transform.rotate and math.Vector2.rotate.
+    """
+    f = heading.dtype
+    side = image.shape[0]
+    patch = int(side * math.sqrt(2)) + 1
     h = jnp.where(jnp.abs(heading) > STRAIGHT_HEADING, heading, 0.0)
-    cos, sin = jnp.cos(h)[:, None, None], jnp.sin(h)[:, None, None]
-    dx, dy = d[None, None, :], d[None, :, None]
-    # Frame -> sprite coordinates (the sprite is rotated by the heading, y down).
-    u = jnp.floor(cos * dx + sin * dy + c)
-    v = jnp.floor(-sin * dx + cos * dy + c)
+    angle = -h * (180 / math.pi)  # np.rad2deg
+    # transform.rotate: the angle as a C float; multiples of 90 degrees are exact turns,
+    # others an inverse mapping with the sine and cosine in double.
+    angle32 = angle.astype(jnp.float32).astype(f)
+    quarter = jnp.fmod(angle32, 90.0) == 0
+    rad = angle32 * 0.01745329251994329
+    sin, cos = jnp.sin(rad), jnp.cos(rad)
+    cx, sy = cos * side, sin * side
+    size = jnp.max(jnp.abs(jnp.stack([cx + sy, cx - sy, -cx + sy, -cx - sy])), axis=0)
+    n = jnp.where(quarter, side, jnp.trunc(size).astype(jnp.int32))  # width = height [px]
 
-    def inside(rect):
-        x, y, w, hh = rect
-        return (u >= x) & (u < x + w) & (v >= y) & (v < y + hh)
+    def fixed(x):  # C's (int) of a double
+        return jnp.trunc(x).astype(jnp.int32)
 
-    bx, by, bw, bh = body_rect
-    body = inside(body_rect)
-    light = functools.reduce(lambda a, b: a | b, map(inside, light_rects)) if light_rects else None
-    edge = body & ((u == bx) | (u == bx + bw - 1) | (v == by) | (v == by + bh - 1))
-    # Drawing order of the sprite: body, headlights, then the outline of the body.
-    fill = jnp.where(body, 1, 0) if light is None else jnp.where(light, 2, jnp.where(body, 1, 0))
-    return jnp.where(edge, 3, fill).astype(jnp.int8)
+    isin, icos = fixed(sin * 65536), fixed(cos * 65536)
+    offset = (side - n) * 32768
+    ax = n * 32768 - fixed(cos * ((n - 1) * 32768).astype(f))
+    ay = n * 32768 - fixed(sin * ((n - 1) * 32768).astype(f))
+    i = jnp.arange(patch, dtype=jnp.int32)[None, None, :]  # columns x
+    j = jnp.arange(patch, dtype=jnp.int32)[None, :, None]  # rows y
+
+    def per_object(a):
+        return a[:, None, None]
+
+    centre = per_object(n // 2) - j
+    dx = per_object(ax) + per_object(isin) * centre + per_object(offset) + per_object(icos) * i
+    dy = per_object(ay) - per_object(icos) * centre + per_object(offset) + per_object(isin) * i
+    top = side * 65536 - 1
+    inside = (i < per_object(n)) & (j < per_object(n))
+    inside &= per_object(quarter) | ((dx >= 0) & (dy >= 0) & (dx <= top) & (dy <= top))
+    # rotate90: (angle / 90) % 4 counter-clockwise turns (C's division and remainder).
+    q = jnp.trunc(angle32 / 90).astype(jnp.int32)
+    turns = per_object(jnp.remainder(q, 4))  # C's negative remainders + 4
+    last = side - 1
+    u90 = jnp.select([turns == 1, turns == 2, turns == 3], [last - j, last - i, j], i)
+    v90 = jnp.select([turns == 1, turns == 2, turns == 3], [i, last - j, last - i], j)
+    u = jnp.where(per_object(quarter), u90, dx >> 16)
+    v = jnp.where(per_object(quarter), v90, dy >> 16)
+    u, v = jnp.clip(u, 0, last), jnp.clip(v, 0, last)
+    classes = jnp.where(inside, jnp.asarray(image, jnp.int32)[v, u], 0)
+    # blit_rotate's corner: Vector2.rotate(angle) of the box corners and of the pivot
+    # (in radians in [0, 2 pi), exact quarter turns within its epsilon 1e-6).
+    a = jnp.fmod(angle * (math.pi / 180), 2 * math.pi)
+    a = jnp.where(a < 0, a + 2 * math.pi, a)
+    eps = 1e-6
+    exact = jnp.fmod(a + eps, math.pi / 2) < 2 * eps
+    k = jnp.trunc((a + eps) / (math.pi / 2)).astype(jnp.int32) % 4
+    s2 = jnp.where(exact, jnp.select([k == 1, k == 3], [1.0, -1.0], 0.0), jnp.sin(a))
+    c2 = jnp.where(exact, jnp.select([k == 0, k == 2], [1.0, -1.0], 0.0), jnp.cos(a))
+    half = side / 2
+
+    def rotate(x, y):
+        return c2 * x - s2 * y, s2 * x + c2 * y
+
+    corners = [rotate(x, y) for x, y in ((0.0, 0.0), (side, 0.0), (side, -side), (0.0, -side))]
+    min_x = functools.reduce(jnp.minimum, [x for x, _ in corners])
+    max_y = functools.reduce(jnp.maximum, [y for _, y in corners])
+    pivot_x, pivot_y = rotate(half, -half)
+    move_x, move_y = pivot_x - half, pivot_y + half
+    return classes, jnp.stack([min_x - move_x, move_y - max_y], axis=-1)
 
 
 def _sprite_pixels(
     position: Array,
     focus: Array,
     heading: Array,
-    half: int,
-    classes: Any,
+    image: np.ndarray,
     camera: Camera,
     origin: Array | None = None,
 ) -> tuple[Array, Array]:
-    """(classes, flat frame index) (N, P, P) of each patch pixel of objects at `position`;
-    the index is height * width (dropped) off the frame and where the class is 0. The
-    objects' pixels are computed relative to the focus, or, given the frame's `origin`,
-    as highway-env computes them, int((position - origin) * S)."""
+    """(classes, flat frame index) (N, P, P) of each pixel of the rotated sprites
+    (`rotated_sprites`) of objects at `position`; the index is height * width (dropped)
+    off the frame and where the class is 0. The objects' pixels are computed relative to
+    the focus, or, given the frame's `origin`, as highway-env computes them,
+    int((position - origin) * S)."""
     s = camera.scaling
     w, h = camera.width, camera.height
     cx, cy = camera.centering
@@ -462,10 +505,14 @@ def _sprite_pixels(
         rel = jnp.clip(position - origin, -1e5, 1e5)
         px = _to_pixel(rel[:, 0], 0.0, 0.0, s)
         py = _to_pixel(rel[:, 1], 0.0, 0.0, s)
-    cls = classes(heading, camera).astype(jnp.int32)  # (N, P, P)
-    offsets = jnp.arange(2 * half, dtype=jnp.int32) - half
-    rows = py[:, None, None] + offsets[None, :, None]
-    cols = px[:, None, None] + offsets[None, None, :]
+    cls, corner = rotated_sprites(heading, image)
+    half = image.shape[0] / 2
+    # blit_rotate: pos - origin_pos + corner, left to right; blit truncates towards zero.
+    left = jnp.trunc(px.astype(corner.dtype) - half + corner[:, 0]).astype(jnp.int32)
+    top = jnp.trunc(py.astype(corner.dtype) - half + corner[:, 1]).astype(jnp.int32)
+    offsets = jnp.arange(cls.shape[-1], dtype=jnp.int32)
+    rows = top[:, None, None] + offsets[None, :, None]
+    cols = left[:, None, None] + offsets[None, None, :]
     inside = (cls > 0) & (rows >= 0) & (rows < h) & (cols >= 0) & (cols < w)
     return cls, jnp.where(inside, rows * w + cols, h * w)  # h * w: dropped
 
@@ -489,8 +536,10 @@ def _render(
     # order (later slots on top) without a sequential loop: one scatter-max of
     # code = slot * 16 + colour kind * 4 + class picks, per pixel, the last slot covering it.
     n = position.shape[0]
-    cls, index = _sprite_pixels(position, focus, heading, camera.patch_half, vehicle_patches,
-                                camera)  # fmt: skip
+    # With x64 the vehicles' pixels are highway-env's int((p - origin) * S); in float32
+    # relative to the focus (the ego exactly on its pixel far down the road).
+    origin = frame_origin(focus, camera) if position.dtype == jnp.float64 else None
+    cls, index = _sprite_pixels(position, focus, heading, vehicle_image(camera), camera, origin)
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = (jnp.arange(n, dtype=jnp.int32) * 16 + kind * 4)[:, None, None] + cls
     winner = jnp.full(h * w, -1, jnp.int32).at[index.ravel()].max(code.ravel(), mode="drop")
@@ -524,8 +573,7 @@ def _render_network(
     # Obstacles then vehicles (EnvViewer.display), merged as in `_render`: obstacle j gets
     # code j * 16 + OBSTACLE_KIND * 4 + class, vehicle slot i (i + M) * 16 + kind * 4 + class.
     n, m = position.shape[0], obstacle_position.shape[0]
-    cls, index = _sprite_pixels(position, focus, heading, camera.patch_half, vehicle_patches,
-                                camera, origin)  # fmt: skip
+    cls, index = _sprite_pixels(position, focus, heading, vehicle_image(camera), camera, origin)
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = ((jnp.arange(n, dtype=jnp.int32) + m) * 16 + kind * 4)[:, None, None] + cls
     index = jnp.where(present[:, None, None], index, h * w)  # absent: dropped below
@@ -533,8 +581,7 @@ def _render_network(
     if m:
         o_cls, o_index = _sprite_pixels(
             obstacle_position.astype(position.dtype), focus,
-            obstacle_heading.astype(heading.dtype), camera.obstacle_patch_half,
-            obstacle_patches, camera, origin,
+            obstacle_heading.astype(heading.dtype), obstacle_image(camera), camera, origin,
         )  # fmt: skip
         o_code = (jnp.arange(m, dtype=jnp.int32) * 16 + OBSTACLE_KIND * 4)[:, None, None] + o_cls
         index = jnp.concatenate([o_index.ravel(), index])

@@ -61,21 +61,12 @@ def test_multi_agent_views_and_adapter_space():
     assert space == gym.spaces.Box(0, 255, (4, 128, 64), np.uint8)
 
 
-@pytest.mark.parametrize("env_id", ["highway-fast-v0", "merge-v0", "u-turn-v0"])
-def test_frames_of_straight_vehicles_are_highway_envs(x64, env_id):
-    """On highway-env's reset states (every vehicle within 2 degrees of straight) the
-    frames are highway-env's pixel for pixel."""
-    r = compare_episode(env_id, 0, CONFIG, max_steps=0)
-    assert r["frames"] == 1 and r["identical"] == 1, r
-
-
-def test_frames_of_a_random_episode_nearly_agree(x64):
-    """Over a random-action episode, turning vehicles' sprites may differ at their
-    edges (pygame rotates the sprite image; jaxhighway samples it per pixel): measured
-    0.18% of the pixels on two highway-fast-v0 episodes."""
-    r = compare_episode("highway-fast-v0", 1, CONFIG, max_steps=20)
-    assert r["frames"] > 5 and r["identical"] >= 1
-    assert r["differing"] / r["pixels"] < 0.01, r
+@pytest.mark.parametrize("env_id", ["highway-fast-v0", "roundabout-v0", "u-turn-v0"])
+def test_frames_are_highway_envs_x64(x64, env_id):
+    """With x64 the frames of a random-action episode (turning vehicles included) are
+    highway-env's, pixel for pixel."""
+    r = compare_episode(env_id, 1, CONFIG, max_steps=12)
+    assert r["frames"] > 3 and r["identical"] == r["frames"], r
 
 
 @pytest.mark.parametrize(

@@ -218,6 +218,32 @@ def test_pixels_match_highway_env():
     assert len(rows) < 100
 
 
+@pytest.mark.parity
+def test_frames_with_turning_vehicles_are_highway_envs_x64(x64):
+    """With x64 every frame of a random-action episode equals highway-env's rgb_array
+    frame, the sprites of lane-changing vehicles (pygame's rotation) included."""
+    gym = pytest.importorskip("gymnasium")
+    pytest.importorskip("highway_env")
+    from parity.lockstep import make_policy
+    from parity.state_translate import from_highway_env
+
+    hw = gym.make("highway-fast-v0", render_mode="rgb_array")
+    hw.reset(seed=1)
+    act, rng = make_policy("random", 1, False), np.random.default_rng(1)
+    env, _, _ = from_highway_env(hw)
+    draw = jax.jit(lambda s: jaxhighway.render(s, env))
+    turning = 0
+    for t in range(12):
+        _, _, state = from_highway_env(hw)
+        turning += int(np.sum(np.abs(np.asarray(state.vehicles.heading)) > 2 * np.pi / 180))
+        np.testing.assert_array_equal(np.asarray(draw(state)), hw.render(), err_msg=f"step {t}")
+        _, _, terminated, truncated, _ = hw.step(act(t, rng))
+        if terminated or truncated:
+            break
+    hw.close()
+    assert turning > 0
+
+
 def test_frame_env_replays_the_step_frame_by_frame():
     env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 6,
                                                       "simulation_frequency": 3})  # fmt: skip
