@@ -8,6 +8,7 @@ import jax.numpy as jnp
 
 import jaxhighway
 from jaxhighway.behaviors import CLASS_NAMES, CLASS_PATHS, class_id
+from jaxhighway.observation_config import GRAYSCALE_EXAMPLE
 
 # jaxhighway's env ids (`jaxhighway.ENV_IDS`), spelt out for the command-line parser;
 # tests/test_ippo.py checks that they stay equal.
@@ -36,13 +37,15 @@ class RunConfig:
     """Episode time limit [s] (None: the env id's default, 40 for highway-v0, 30 for -fast)."""
     multi_agent_termination: Literal["agent_0", "any", "all"] = "agent_0"
     """When the episode ends: agent 0 crashed (highway-env), any or all agents crashed."""
-    observation: Literal["default", "TimeToCollision", "OccupancyGrid", "LidarObservation"] = (
-        "default"
-    )
+    observation: Literal[
+        "default", "TimeToCollision", "OccupancyGrid", "LidarObservation", "GrayscaleObservation"
+    ] = "default"
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
-    TimeToCollision grid (3 x 3 x 10 at 1 Hz; highway and merge ids), OccupancyGrid (its
-    default features on an 11 x 11 grid) or LidarObservation (16 cells), highway ids only,
-    with highway-env's default options; the networks flatten them."""
+    TimeToCollision grid (3 x 3 x 10 at 1 Hz), OccupancyGrid (its default
+    features on an 11 x 11 grid) or LidarObservation (16 cells), highway ids only, with
+    highway-env's default options, or GrayscaleObservation (4 stacked 128 x 64 frames at
+    1.75 px/m, highway-env's example; every id); the MLPs flatten them (the DQN's
+    network='cnn' / 'nature_cnn' convolve the grids / frames)."""
     action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = (
         "DiscreteMetaAction"
     )
@@ -75,8 +78,10 @@ def env_config(config: Any) -> dict[str, Any]:
         "multi_agent_termination": config.multi_agent_termination,
     }
     if config.observation != "default":
-        cfg["observation"] = {"type": "MultiAgentObservation",
-                              "observation_config": {"type": config.observation}}  # fmt: skip
+        inner = {"type": config.observation}
+        if config.observation == "GrayscaleObservation":
+            inner = dict(GRAYSCALE_EXAMPLE)
+        cfg["observation"] = {"type": "MultiAgentObservation", "observation_config": inner}
     if config.action == "DiscreteAction":
         cfg["action"] = {"type": "MultiAgentAction", "action_config": {
             "type": "DiscreteAction", "actions_per_axis": config.actions_per_axis}}  # fmt: skip

@@ -98,11 +98,13 @@ class Config(RunConfig):
     """Global gradient-norm clip."""
     hidden_sizes: tuple[int, ...] = (256, 256)
     """Hidden layer widths of the Q-network (after the convolutions with network='cnn')."""
-    network: Literal["mlp", "cnn"] = "mlp"
-    """An MLP on the flattened observation, or a small CNN for image-like observations of
-    three axes, channels first (OccupancyGrid's (features, x, y); TimeToCollision's
-    (speeds, lanes, time)): two 3 x 3 convolutions (32 and 64 channels, the second with
-    stride 2), then the MLP."""
+    network: Literal["mlp", "cnn", "nature_cnn"] = "mlp"
+    """An MLP on the flattened observation, or convolutions first for image-like
+    observations of three axes, channels first: "cnn" for small grids (OccupancyGrid's
+    (features, x, y); TimeToCollision's (speeds, lanes, time)), two 3 x 3 convolutions (32
+    and 64 channels, the second with stride 2); "nature_cnn" for frames
+    (GrayscaleObservation's (stack, width, height)), the Nature DQN's three (SB3's
+    CnnPolicy); then the MLP."""
 
     @property
     def resolved_env_id(self) -> str:
@@ -132,13 +134,13 @@ def make_network(config: Config, num_actions: int, obs_ndim: int = 2) -> QNetwor
     Raises:
         ValueError: network='cnn' on an observation that has not three axes.
     """
-    cnn = config.network == "cnn"
-    if cnn and obs_ndim != 3:
+    if config.network != "mlp" and obs_ndim != 3:
         raise ValueError(
-            f"network='cnn' needs an image-like observation of 3 axes, channels first "
-            f"(OccupancyGrid, TimeToCollision); this one has {obs_ndim} (use network='mlp')"
+            f"network={config.network!r} needs an image-like observation of 3 axes, channels "
+            f"first (OccupancyGrid, TimeToCollision, GrayscaleObservation); this one has "
+            f"{obs_ndim} (use network='mlp')"
         )
-    return QNetwork(num_actions, tuple(config.hidden_sizes), obs_ndim, cnn)
+    return QNetwork(num_actions, tuple(config.hidden_sizes), obs_ndim, config.network)
 
 
 def greedy_action(network: QNetwork, params: Any, obs: jax.Array) -> jax.Array:
@@ -221,6 +223,22 @@ class TrainFns(NamedTuple):
     network: QNetwork
 
 
+# The replay's observations (obs and next_obs) must fit comfortably in host memory.
+MAX_REPLAY_BYTES = 16 * 2**30
+
+
+def _check_replay_memory(config: Config, transitions: int, obs_shape, obs_dtype) -> None:
+    obs_bytes = int(np.prod(obs_shape)) * jnp.dtype(obs_dtype).itemsize
+    need = 2 * transitions * obs_bytes
+    if need > MAX_REPLAY_BYTES:
+        fits = MAX_REPLAY_BYTES // (2 * obs_bytes)
+        raise ValueError(
+            f"buffer_size={config.buffer_size}: the replay would hold {need / 2**30:.1f} GiB of "
+            f"observations ({obs_bytes} bytes each, obs and next_obs); at most "
+            f"{MAX_REPLAY_BYTES // 2**30} GiB, i.e. buffer_size <= {fits}"
+        )
+
+
 def _check(config: Config, transitions_per_step: int) -> None:
     positive = ("num_envs", "total_timesteps", "buffer_size", "batch_size", "num_seeds",
                 "target_update_interval", "hidden_sizes")  # fmt: skip
@@ -289,13 +307,16 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
     network = make_network(config, env.num_actions, len(env.env_config.single_observation_shape))
     obs_shape = env.observation_shape[1:]  # one agent's
     float_dtype = jnp.float32
+    # Images (uint8: GrayscaleObservation, OccupancyGrid as_image) stay uint8 in the replay.
+    obs_dtype = jnp.dtype(env.env_config.observation_dtype)
     capacity = -(-config.buffer_size // (num_envs * num_agents))  # env steps kept per env
+    _check_replay_memory(config, capacity * num_envs * num_agents, obs_shape, obs_dtype)
     min_steps = -(-max(config.learning_starts, config.batch_size) // (num_envs * num_agents))
     per_env = config.batch_size // num_envs
 
     def init(rng) -> RunnerState:
         rng, key_net, key_env = jax.random.split(rng, 3)
-        dummy_obs = jnp.zeros((1, *obs_shape), float_dtype)
+        dummy_obs = jnp.zeros((1, *obs_shape), obs_dtype)
         network_params = network.init(key_net, dummy_obs)
         tx = optax.chain(optax.clip_by_global_norm(config.max_grad_norm), optax.adam(config.lr))
         train_state = DQNTrainState.create(
@@ -320,7 +341,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
             train_state=train_state,
             replay=replay.init(item, num_envs, capacity, num_agents),
             env_state=env_state,
-            last_obs=obs.astype(float_dtype),
+            last_obs=obs.astype(obs_dtype),
             alive=jnp.ones((num_envs, num_agents), bool),
             ep_return=jnp.zeros((num_envs, num_agents), float_dtype),
             ep_crashed=jnp.zeros((num_envs, num_agents), bool),
@@ -427,7 +448,7 @@ def make_train_fns(config: Config, num_devices: int = 1) -> TrainFns:
             train_state=train_state,
             replay=storage,
             env_state=env_state,
-            last_obs=obs.astype(float_dtype),
+            last_obs=obs.astype(obs_dtype),
             **episodes,
             env_steps=rs.env_steps + num_envs,
             rng=rng,

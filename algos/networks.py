@@ -78,21 +78,30 @@ class ActorCritic(nn.Module):
 
 class QNetwork(nn.Module):
     """MLP on the flattened observation (its last `obs_ndim` axes) -> one Q-value per
-    action; with `cnn`, two convolutions first over the observation's last two axes, its
-    first (of three) the channels."""
+    action, after convolutions over the observation's last two axes (its first, of
+    three, the channels) with `torso` "cnn" (two 3 x 3: small grids) or "nature_cnn"
+    (the Nature DQN's 8 x 8 / 4, 4 x 4 / 2, 3 x 3 / 1: frames, SB3's CnnPolicy). uint8
+    observations (images) are scaled to [0, 1] first, as SB3 does."""
 
     action_dim: int
     hidden_sizes: Sequence[int] = (256, 256)
     obs_ndim: int = 2
-    cnn: bool = False
+    torso: str = "mlp"
 
     @nn.compact
     def __call__(self, x):
         batch = x.shape[: x.ndim - self.obs_ndim]
-        if self.cnn:
+        if x.dtype == jnp.uint8:
+            x = x.astype(jnp.float32) / 255.0
+        if self.torso != "mlp":
             x = jnp.moveaxis(x.reshape((-1, *x.shape[x.ndim - 3 :])), 1, -1)  # NHWC
-            x = nn.relu(nn.Conv(32, (3, 3), padding="SAME")(x))
-            x = nn.relu(nn.Conv(64, (3, 3), strides=(2, 2), padding="SAME")(x))
+            if self.torso == "nature_cnn":
+                layers = ((32, 8, 4), (64, 4, 2), (64, 3, 1))
+                for features, size, stride in layers:
+                    x = nn.relu(nn.Conv(features, (size, size), (stride, stride), "VALID")(x))
+            else:
+                x = nn.relu(nn.Conv(32, (3, 3), padding="SAME")(x))
+                x = nn.relu(nn.Conv(64, (3, 3), strides=(2, 2), padding="SAME")(x))
             x = x.reshape((*batch, -1))
         else:
             x = x.reshape((*batch, -1))

@@ -85,10 +85,14 @@ GRAYSCALE_DEFAULTS = {
     "centering_position": None,
 }
 GRAYSCALE_REQUIRED = ("observation_shape", "stack_size", "weights")
-GRAYSCALE_EXAMPLE = (
-    '{"type": "GrayscaleObservation", "observation_shape": [128, 64], "stack_size": 4, '
-    '"weights": [0.2989, 0.5870, 0.1140], "scaling": 1.75}'
-)
+# highway-env's documented example (its SB3 CnnPolicy script): 128 x 64 px, 4 frames.
+GRAYSCALE_EXAMPLE = {
+    "type": "GrayscaleObservation",
+    "observation_shape": (128, 64),  # a tuple: highway-env concatenates it to one
+    "stack_size": 4,
+    "weights": [0.2989, 0.5870, 0.1140],
+    "scaling": 1.75,
+}
 MAX_FRAME_SIDE = 4096  # [px]
 MAX_STACK = 64
 

@@ -26,14 +26,8 @@ import numpy as np  # noqa: E402
 
 import jaxhighway  # noqa: E402
 
-# The SB3 CNN example's setup (highway-env's docs): 128 x 64 px, 4 frames, 1.75 px/m.
-GRAYSCALE = {
-    "type": "GrayscaleObservation",
-    "observation_shape": (128, 64),  # a tuple: highway-env concatenates it to one
-    "stack_size": 4,
-    "weights": [0.2989, 0.5870, 0.1140],
-    "scaling": 1.75,
-}
+from jaxhighway.observation_config import GRAYSCALE_EXAMPLE as GRAYSCALE  # noqa: E402
+
 DEFAULT_IDS = ("highway-v0", "highway-fast-v0", "merge-v0", "roundabout-v0", "u-turn-v0")
 
 

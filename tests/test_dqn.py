@@ -220,6 +220,22 @@ def test_dqn_learns_highway_fast():
     assert greedy["crash_rate"] < idle["crash_rate"] - 0.3, results
 
 
+def test_nature_cnn_trains_on_grayscale_frames_kept_uint8():
+    """network='nature_cnn' on GrayscaleObservation (4 stacked 128 x 64 frames): the
+    frames stay uint8 in the replay and are scaled in the network; a replay too large for
+    memory is refused before compiling."""
+    config = dataclasses.replace(TINY, controlled_vehicles=1, observation="GrayscaleObservation",
+                                 network="nature_cnn", hidden_sizes=(32,))  # fmt: skip
+    out = jax.jit(dqn.make_train(config))(jax.random.key(0))
+    params = out["runner_state"].train_state.params["params"]
+    assert params["Conv_0"]["kernel"].shape == (8, 8, 4, 32)  # 4 frames in
+    assert np.isfinite(np.asarray(out["metrics"]["loss"])[-1])
+    replay = out["runner_state"].replay
+    assert replay.obs.dtype == jnp.uint8 and replay.obs.shape[-3:] == (4, 128, 64)
+    with pytest.raises(ValueError, match="buffer_size=1000000"):
+        dqn.make_train_fns(dataclasses.replace(config, buffer_size=1_000_000))
+
+
 def test_cnn_q_network_trains_on_occupancy_grids():
     """network='cnn' on OccupancyGrid (features, x, y): convolutions over the grid, the
     whole loop in jit; an observation without three axes is refused before compiling."""
