@@ -25,7 +25,6 @@ jax.config.update("jax_enable_x64", "--float32" not in sys.argv[1:])
 import numpy as np  # noqa: E402
 
 import jaxhighway  # noqa: E402
-
 from jaxhighway.observation_config import GRAYSCALE_EXAMPLE as GRAYSCALE  # noqa: E402
 
 DEFAULT_IDS = ("highway-v0", "highway-fast-v0", "merge-v0", "roundabout-v0", "u-turn-v0")
