@@ -64,6 +64,8 @@ from peers import (  # noqa: E402
 )
 from throughput_report import hardware_info, hardware_line, load_avg, tables  # noqa: E402
 
+from jaxhighway.observation_config import GRAYSCALE_EXAMPLE  # noqa: E402
+
 # Default scan length T per num_envs when a case gives none (highway-v0's, the slowest
 # case so far, so that a new case's runs are short rather than long).
 _FALLBACK_STEPS = {1: 1000, 64: 96, 1024: 6, 4096: 2}
@@ -165,6 +167,13 @@ ENV_CASES: dict[str, dict[str, Any]] = {
         config={"observation": {"type": "TimeToCollision"}},
         highway_env_steps=100,
         steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
+    ),
+    "highway-fast-v0-grayscale": _case(
+        "highway-fast-v0",
+        label="highway-fast-v0, GrayscaleObservation (4 x 128 x 64)",
+        config={"observation": dict(GRAYSCALE_EXAMPLE)},
+        highway_env_steps=100,
+        steps={1: 1000, 64: 64, 1024: 4, 4096: 1},
     ),
     # The behaviour-row path (jaxhighway.behaviors) that any class but IDMVehicle takes.
     "highway-fast-v0-linear": _case(
