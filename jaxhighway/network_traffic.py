@@ -45,6 +45,11 @@ class Obstacles:
     position: Array
     heading: Array
 
+    @staticmethod
+    def none(dtype) -> "Obstacles":
+        """A road without obstacles."""
+        return Obstacles(position=jnp.zeros((0, 2), dtype), heading=jnp.zeros(0, dtype))
+
 
 @struct.dataclass
 class Geometry:

@@ -415,6 +415,28 @@ def near_split(x: int, num_bins: int) -> list[int]:
     return [quotient + 1] * remainder + [quotient] * (num_bins - remainder)
 
 
+def network_env_config(
+    env_id: str, cfg: dict, lanes_count: int, vehicles_count: int, **fields
+) -> EnvConfig:
+    """The `EnvConfig` of a road-network scenario: its K = `controlled_vehicles` agents
+    first (slots 0..K-1), every vehicle checking collisions, the observation and action
+    fields of `cfg`; `lanes_count` is the agents' first road's (the default Kinematics y
+    range); `fields`: further `EnvConfig` fields."""
+    k = int(cfg["controlled_vehicles"])
+    return EnvConfig(
+        env_id=env_id,
+        lanes_count=lanes_count,
+        vehicles_count=vehicles_count,
+        controlled_vehicles=k,
+        simulation_frequency=cfg["simulation_frequency"],
+        policy_frequency=cfg["policy_frequency"],
+        traffic_check_collisions=True,
+        controlled_slots=tuple(range(k)),
+        **fields,
+        **interface_fields(cfg),
+    )
+
+
 def interface_fields(cfg: dict) -> dict:
     """`EnvConfig` fields of the observation and action types of a resolved config."""
     obs = cfg["observation"]

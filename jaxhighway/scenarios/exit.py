@@ -33,11 +33,10 @@ from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaul
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.params import (
-    EnvConfig,
     action_config,
     idm_defaults,
-    interface_fields,
     mobil_defaults,
+    network_env_config,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -127,21 +126,12 @@ class ExitScenario:
         lanes_count = int(cfg["lanes_count"])
         net = make_road(lanes_count)
         spec = net.spec()
-        k = int(cfg["controlled_vehicles"])
         obs = cfg["observation"]
         exit_observation = obs.get("observation_config", obs)["type"] == "ExitObservation"
-        env_config = EnvConfig(
-            env_id=env_id,
-            lanes_count=lanes_count,  # the observers' first road (default y range)
-            vehicles_count=int(cfg["vehicles_count"]),
-            controlled_vehicles=k,
-            simulation_frequency=cfg["simulation_frequency"],
-            policy_frequency=cfg["policy_frequency"],
-            traffic_check_collisions=True,
-            controlled_slots=tuple(range(k)),
-            observer_x_lane=spec.lane_id(("1", "2", lanes_count)) if exit_observation else -1,
-            **interface_fields(cfg),
-        )
+        # The observers' first road sets the observation's default y range.
+        exit_lane = spec.lane_id(("1", "2", lanes_count)) if exit_observation else -1
+        env_config = network_env_config(env_id, cfg, lanes_count, int(cfg["vehicles_count"]),
+                                        observer_x_lane=exit_lane)  # fmt: skip
         f = float_dtype()
 
         def scalar(v):
@@ -149,7 +139,7 @@ class ExitScenario:
 
         params = NetworkParams(
             lanes=net.table(f),
-            obstacles=Obstacles(position=jnp.zeros((0, 2), f), heading=jnp.zeros(0, f)),
+            obstacles=Obstacles.none(f),
             reward_weights={name: scalar(cfg.get(name, 0)) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),

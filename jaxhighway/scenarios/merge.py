@@ -34,11 +34,10 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.params import (
-    EnvConfig,
     action_config,
     idm_defaults,
-    interface_fields,
     mobil_defaults,
+    network_env_config,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.placement import place_vehicles
@@ -151,18 +150,9 @@ class MergeScenario:
 
         net, obstacles = self.road(cfg)
         spec = net.spec()
-        k = int(cfg["controlled_vehicles"])
-        env_config = EnvConfig(
-            env_id=env_id,
-            lanes_count=len(net.graph["a"]["b"]),  # the agents' road (observation y range)
-            vehicles_count=self.traffic_slots(cfg),
-            controlled_vehicles=k,
-            simulation_frequency=cfg["simulation_frequency"],
-            policy_frequency=cfg["policy_frequency"],
-            traffic_check_collisions=True,
-            controlled_slots=tuple(range(k)),
-            **interface_fields(cfg),
-        )
+        # The agents' road sets the observation's default y range.
+        env_config = network_env_config(env_id, cfg, len(net.graph["a"]["b"]),
+                                        self.traffic_slots(cfg))  # fmt: skip
         f = float_dtype()
 
         def scalar(v):

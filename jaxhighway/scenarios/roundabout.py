@@ -39,11 +39,10 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.params import (
-    EnvConfig,
     action_config,
     idm_defaults,
-    interface_fields,
     mobil_defaults,
+    network_env_config,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -177,20 +176,9 @@ class RoundaboutScenario:
 
         net = self.road(cfg)
         spec = net.spec()
-        k = int(cfg["controlled_vehicles"])
-        env_config = EnvConfig(
-            env_id=env_id,
-            # highway-env's default observation y range is fixed at the first observation
-            # by the observer's road: the agents start on single-lane entries.
-            lanes_count=1,
-            vehicles_count=self.traffic_slots(cfg),
-            controlled_vehicles=k,
-            simulation_frequency=cfg["simulation_frequency"],
-            policy_frequency=cfg["policy_frequency"],
-            traffic_check_collisions=True,
-            controlled_slots=tuple(range(k)),
-            **interface_fields(cfg),
-        )
+        # highway-env's default observation y range is fixed at the first observation
+        # by the observer's road: the agents start on single-lane entries.
+        env_config = network_env_config(env_id, cfg, 1, self.traffic_slots(cfg))
         f = float_dtype()
 
         def scalar(v):
@@ -199,7 +187,7 @@ class RoundaboutScenario:
         weights = {name: scalar(cfg.get(name, 0)) for name in REWARD_TERMS}
         params = NetworkParams(
             lanes=net.table(f),
-            obstacles=Obstacles(position=jnp.zeros((0, 2), f), heading=jnp.zeros(0, f)),
+            obstacles=Obstacles.none(f),
             reward_weights=weights,
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),

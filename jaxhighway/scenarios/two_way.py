@@ -32,11 +32,10 @@ from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, Ro
 from jaxhighway.network import StraightLane as Straight
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.params import (
-    EnvConfig,
     action_config,
     idm_defaults,
-    interface_fields,
     mobil_defaults,
+    network_env_config,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
@@ -97,22 +96,11 @@ class TwoWayScenario:
 
         net = make_road()
         spec = net.spec()
-        k = int(cfg["controlled_vehicles"])
-        env_config = EnvConfig(
-            env_id=env_id,
-            lanes_count=len(net.graph["a"]["b"]),  # the agents' road (observation y range)
-            vehicles_count=len(TRAFFIC),
-            controlled_vehicles=k,
-            simulation_frequency=cfg["simulation_frequency"],
-            policy_frequency=cfg["policy_frequency"],
-            traffic_check_collisions=True,
-            controlled_slots=tuple(range(k)),
-            **interface_fields(cfg),
-        )
+        env_config = network_env_config(env_id, cfg, len(net.graph["a"]["b"]), len(TRAFFIC))
         f = float_dtype()
         params = NetworkParams(
             lanes=net.table(f),
-            obstacles=Obstacles(position=jnp.zeros((0, 2), f), heading=jnp.zeros(0, f)),
+            obstacles=Obstacles.none(f),
             reward_weights={name: jnp.asarray(cfg[name], f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(False),

@@ -41,11 +41,10 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.params import (
-    EnvConfig,
     action_config,
     idm_defaults,
-    interface_fields,
     mobil_defaults,
+    network_env_config,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -136,22 +135,11 @@ class UTurnScenario:
 
         net = make_road()
         spec = net.spec()
-        k = int(cfg["controlled_vehicles"])
-        env_config = EnvConfig(
-            env_id=env_id,
-            lanes_count=len(net.graph["a"]["b"]),  # the agents' road (observation y range)
-            vehicles_count=len(TRAFFIC),
-            controlled_vehicles=k,
-            simulation_frequency=cfg["simulation_frequency"],
-            policy_frequency=cfg["policy_frequency"],
-            traffic_check_collisions=True,
-            controlled_slots=tuple(range(k)),
-            **interface_fields(cfg),
-        )
+        env_config = network_env_config(env_id, cfg, len(net.graph["a"]["b"]), len(TRAFFIC))
         f = float_dtype()
         params = NetworkParams(
             lanes=net.table(f),
-            obstacles=Obstacles(position=jnp.zeros((0, 2), f), heading=jnp.zeros(0, f)),
+            obstacles=Obstacles.none(f),
             reward_weights={name: jnp.asarray(cfg.get(name, 0), f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
