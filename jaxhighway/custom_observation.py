@@ -69,6 +69,10 @@ class CustomObservationEnv(Env):
 
     def reset_env(self, key: jax.Array, params: Any) -> tuple[jax.Array, EnvState]:
         _, state = self.inner.reset_env(key, params)
+        return self.episode_start(state, params)
+
+    def episode_start(self, state: EnvState, params: Any) -> tuple[jax.Array, EnvState]:
+        """(obs, state) of an episode starting at the wrapped env's `state`."""
         return self.observe(state, params), state
 
     def _step_env(self, key, state, action, params, device_checks: bool):

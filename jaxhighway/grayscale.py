@@ -94,6 +94,11 @@ class GrayscaleEnv(Env):
 
     def reset_env(self, key: Array, params: Any) -> tuple[Array, GrayscaleState]:
         _, state = self.inner.reset_env(key, params)
+        return self.episode_start(state, params)
+
+    def episode_start(self, state: EnvState, params: Any) -> tuple[Array, GrayscaleState]:
+        """(obs, state) of an episode starting at the wrapped env's `state` (the stack:
+        zeros and its first frame)."""
         newest = self.frame(state, params)[..., None, :, :]
         older = jnp.zeros((*newest.shape[:-3], self.env_config.grayscale.stack_size - 1,
                            *newest.shape[-2:]), jnp.uint8)  # fmt: skip

@@ -203,6 +203,9 @@ def reset_from_highway_seed(
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise ValueError(f"seed must be an int >= 0 (as gymnasium requires); got {seed!r}")
+    if hasattr(env, "episode_start"):  # an observation wrapper: its own first observation
+        _, state = reset_from_highway_seed(env.inner, params, seed)
+        return env.episode_start(state, params)
     if not isinstance(env, HighwayEnv):  # a road-network scenario replays its own draws
         vehicles = env.scenario.reset_from_seed(env, params, int(seed))
         f = float_dtype()

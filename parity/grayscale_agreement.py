@@ -10,6 +10,8 @@ difference. Examples:
 
     python -m parity.grayscale_agreement --seeds 20
     python -m parity.grayscale_agreement --env-ids highway-fast-v0 merge-v0 --float32
+
+Runs in float64 unless --float32.
 """
 
 import argparse
@@ -19,13 +21,10 @@ import sys
 import time
 
 import jax
+import numpy as np
 
-jax.config.update("jax_enable_x64", "--float32" not in sys.argv[1:])
-
-import numpy as np  # noqa: E402
-
-import jaxhighway  # noqa: E402
-from jaxhighway.observation_config import GRAYSCALE_EXAMPLE as GRAYSCALE  # noqa: E402
+import jaxhighway
+from jaxhighway.observation_config import GRAYSCALE_EXAMPLE as GRAYSCALE
 
 DEFAULT_IDS = ("highway-v0", "highway-fast-v0", "merge-v0", "roundabout-v0", "u-turn-v0")
 
@@ -78,6 +77,8 @@ def main(argv=None) -> list[dict]:
     args = parser.parse_args(argv)
     if args.seeds < 1 or args.max_steps < 0:
         parser.error("--seeds must be >= 1 and --max-steps >= 0")
+    # Before any array exists (the tests import this module: no global switch there).
+    jax.config.update("jax_enable_x64", not args.float32)
     rows = []
     for env_id in args.env_ids:
         start = time.time()

@@ -87,6 +87,17 @@ def test_bad_config(observation, message):
         jaxhighway.make("highway-fast-v0", {"observation": observation})
 
 
+def test_reset_from_highway_seed_starts_the_stack(x64):
+    """`reset_from_highway_seed` on a GrayscaleObservation env: highway-env's reset
+    state and its first observation (zeros and one frame), bit for bit."""
+    hw = gym.make("u-turn-v0", config=CONFIG)
+    obs_hw, _ = hw.reset(seed=4)
+    env, params = jaxhighway.make("u-turn-v0", CONFIG)
+    obs, state = jaxhighway.reset_from_highway_seed(env, params, 4)
+    np.testing.assert_array_equal(np.asarray(obs), obs_hw)
+    np.testing.assert_array_equal(np.asarray(state.frames), obs_hw)
+
+
 def test_frames_are_pure_functions_of_the_state(fast):
     env, params = fast
     _, state = env.reset(jax.random.key(2), params)
