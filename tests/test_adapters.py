@@ -181,7 +181,7 @@ def test_pettingzoo_crashed_agent_is_removed():
 
 # =========================================================================== highway-env config
 NON_DEFAULT = {
-    "observation": {"type": "GrayscaleObservation"},  # no rasteriser of that kind yet
+    "observation": {"type": "KinematicsGoal"},  # parking's goal observation: not yet
     "action": {"type": "ContinuousAction", "dynamical": True},  # BicycleVehicle: not yet
     "simulation_frequency": 10,
     "policy_frequency": 2,
@@ -215,7 +215,7 @@ NON_DEFAULT = {
 # the requested type); every other key is honoured (render-only keys are kept in
 # `env.config`; only jaxhighway.render and the Gymnasium env's render() read them).
 REFUSED = {
-    "observation": "GrayscaleObservation",
+    "observation": "KinematicsGoal",
     "action": "dynamical",
     "manual_control": "manual_control",
 }
