@@ -6,6 +6,7 @@ import math
 # Vehicle geometry (vehicle/kinematics.py::Vehicle)
 LENGTH = 5.0  # [m]
 WIDTH = 2.0  # [m]
+OBSTACLE_SIZE = 2.0  # [m] RoadObject.LENGTH = WIDTH (static obstacles)
 DIAGONAL = math.sqrt(LENGTH**2 + WIDTH**2)  # [m]
 MAX_SPEED = 40.0  # [m/s]
 MIN_SPEED = -40.0  # [m/s]

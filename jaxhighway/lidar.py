@@ -1,4 +1,4 @@
-"""LidarObservation on the straight highway. Port of
+"""LidarObservation on any road. Port of
 highway_env/envs/common/observation.py::LidarObservation (highway-env 1.12.1), with
 utils.rect_corners and utils.distance_to_rect.
 
@@ -8,10 +8,11 @@ along the ray] of the nearest vehicle in it, initialised to [maximum_range,
 maximum_range] (the speed column too, as highway-env). Each vehicle within
 `maximum_range` of the observer (centre distance) first claims its centre's sector at
 its centre distance minus half its width, then every sector its corners span at the
-distance where that sector's ray enters its 5 x 2 m rectangle. highway-env stores the
-grid in float32 and compares each new float64 distance with the stored float32 one,
-vehicle by vehicle in `road.vehicles` order: the port scans the vehicles in that order
-with the same float32 grid. With `normalize`, the grid is divided by maximum_range.
+distance where that sector's ray enters its 5 x 2 m rectangle; then the static obstacles
+(`road.objects`, 2 x 2 m, speed 0) the same way. highway-env stores the grid in float32
+and compares each new float64 distance with the stored float32 one, object by object in
+`road.vehicles + road.objects` order: the port scans them in that order with the same
+float32 grid. With `normalize`, the grid is divided by maximum_range.
 """
 
 import jax
@@ -19,15 +20,21 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxhighway.constants import LENGTH, WIDTH
+from jaxhighway.constants import LENGTH, OBSTACLE_SIZE, WIDTH
 from jaxhighway.kinematics import heading_direction
 from jaxhighway.numerics import dot2, elementwise, matmul2
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import divide
 
-# utils.rect_corners' corners of a LENGTH x WIDTH rectangle in its own frame, in order.
-CORNERS = ((-LENGTH / 2, -WIDTH / 2), (-LENGTH / 2, WIDTH / 2), (LENGTH / 2, WIDTH / 2),
-           (LENGTH / 2, -WIDTH / 2))  # fmt: skip
+
+def rect_corners(length: float, width: float) -> tuple[tuple[float, float], ...]:
+    """utils.rect_corners' corners of a length x width rectangle in its own frame, in
+    order."""
+    return ((-length / 2, -width / 2), (-length / 2, width / 2), (length / 2, width / 2),
+            (length / 2, -width / 2))  # fmt: skip
+
+
+CORNERS = rect_corners(LENGTH, WIDTH)
 
 
 def _arctan2(y: Array, x: Array, exact: bool) -> Array:
@@ -82,6 +89,7 @@ def observe_lidar(
     maximum_range: float,
     normalize: bool,
     exact: bool = False,
+    obstacles=None,
 ) -> Array:
     """LidarObservation of one observer, (cells, 2) float32: [distance, relative speed
     along the ray] per sector, divided by maximum_range with `normalize`.
@@ -92,32 +100,44 @@ def observe_lidar(
         cells: sectors; maximum_range: [m].
         normalize: divide by maximum_range.
         exact: NumPy's rounding of arctan2, the dot products and the corner rotation.
+        obstacles: the road's static obstacles (`network_traffic.Obstacles`), or None.
 
     Source: highway_env/envs/common/observation.py::LidarObservation.trace
     """
     v = vehicles
     f = v.speed.dtype
-    n = v.speed.shape[0]
     width = 2 * np.pi / cells  # self.angle
     direction = heading_direction(v.heading, exact)
     velocity = v.speed[:, None] * direction
     origin, origin_velocity = v.position[observer], velocity[observer]
+    present = jnp.ones(v.speed.shape[0], bool) if v.present is None else v.present
+    position = v.position
+    local = jnp.broadcast_to(jnp.asarray(CORNERS, f), (v.speed.shape[0], 4, 2))
+    if obstacles is not None and obstacles.position.shape[0]:
+        m = obstacles.position.shape[0]
+        position = jnp.concatenate([position, obstacles.position.astype(f)])
+        direction = jnp.concatenate([direction, heading_direction(obstacles.heading.astype(f),
+                                                                  exact)])  # fmt: skip
+        velocity = jnp.concatenate([velocity, jnp.zeros((m, 2), f)])
+        present = jnp.concatenate([present, jnp.ones(m, bool)])
+        square = jnp.asarray(rect_corners(OBSTACLE_SIZE, OBSTACLE_SIZE), f)
+        local = jnp.concatenate([local, jnp.broadcast_to(square, (m, 4, 2))])
+    n = position.shape[0]
     ray_angle = jnp.arange(cells, dtype=f) * width  # index * self.angle
     rays = jnp.stack([jnp.cos(ray_angle), jnp.sin(ray_angle)], axis=-1)  # (cells, 2)
     # Q - R = (origin + range * direction) - origin, as NumPy rounds it (no fused add).
     qr = (origin + jax.lax.optimization_barrier(maximum_range * rays)) - origin
     qr_norm = jnp.sqrt(dot2(qr[:, 0], qr[:, 1], qr[:, 0], qr[:, 1], exact))
-    local = jnp.asarray(CORNERS, f)  # (4, 2)
-    present = jnp.ones(n, bool) if v.present is None else v.present
     sectors = jnp.arange(cells)
 
     def obstacle(grid, j):
-        d = v.position[j] - origin
+        d = position[j] - origin
         centre_distance = jnp.sqrt(dot2(d[0], d[1], d[0], d[1], exact))
         seen = (j != observer) & present[j] & ~(centre_distance > maximum_range)
         relative = velocity[j] - origin_velocity
         speeds = dot2(relative[0], relative[1], rays[:, 0], rays[:, 1], exact)  # (cells,)
-        # The centre's sector, at the centre distance minus half the width.
+        # The centre's sector, at the centre distance minus half the width (2 m for
+        # vehicles and obstacles alike).
         centre = _sector(_arctan2(d[1], d[0], exact) + width / 2, width, cells)
         distance = centre_distance - WIDTH / 2
         claim = seen & (sectors == centre) & (distance <= grid[:, 0].astype(f))
@@ -125,8 +145,8 @@ def observe_lidar(
                          .astype(jnp.float32), grid)  # fmt: skip
         # The sectors its corners span (utils.rect_corners: R(heading) @ corners + centre).
         c, s = direction[j, 0], direction[j, 1]
-        cx = matmul2(c, -s, local[:, 0], local[:, 1], exact) + v.position[j, 0]
-        cy = matmul2(s, c, local[:, 0], local[:, 1], exact) + v.position[j, 1]
+        cx = matmul2(c, -s, local[j, :, 0], local[j, :, 1], exact) + position[j, 0]
+        cy = matmul2(s, c, local[j, :, 0], local[j, :, 1], exact) + position[j, 1]
         corners = jnp.stack([cx, cy], -1)
         angles = _arctan2(cy - origin[1], cx - origin[0], exact) + width / 2
         low, high = jnp.min(angles), jnp.max(angles)

@@ -13,7 +13,7 @@ from flax import struct
 from jax import Array
 
 from jaxhighway.collisions import handle_all_pairs
-from jaxhighway.constants import DIAGONAL, LENGTH, PERCEPTION_DISTANCE
+from jaxhighway.constants import DIAGONAL, LENGTH, OBSTACLE_SIZE, PERCEPTION_DISTANCE
 from jaxhighway.env import Env, episode_end
 from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.lanes import (
@@ -24,6 +24,7 @@ from jaxhighway.lanes import (
     on_every_lane,
     on_lane,
 )
+from jaxhighway.lidar import observe_lidar
 from jaxhighway.network import RoadSpec
 from jaxhighway.network_traffic import Obstacles, act, apply_meta_action
 from jaxhighway.numerics import dot2
@@ -48,7 +49,6 @@ from jaxhighway.time_to_collision import (
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 
-OBSTACLE_SIZE = 2.0  # [m] RoadObject.LENGTH = WIDTH
 OBSTACLE_DIAGONAL = float(np.sqrt(OBSTACLE_SIZE**2 + OBSTACLE_SIZE**2))
 
 
@@ -225,6 +225,11 @@ class NetworkEnv(Env):
                 )  # fmt: skip
 
             obs = jax.vmap(one)(observers)
+        elif c.obs_type == "LidarObservation":
+            obs = jax.vmap(observe_lidar, in_axes=(None, 0, None, None, None, None, None))(
+                state.vehicles, observers, c.lidar_cells, c.lidar_range, c.lidar_normalize,
+                self.bit_exact, params.obstacles,
+            )  # fmt: skip
         else:
             obs = jax.vmap(self._observe_one, in_axes=(None, None, 0))(
                 state.vehicles, params, observers

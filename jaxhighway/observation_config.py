@@ -135,6 +135,11 @@ def grayscale_config(obs: dict, cfg: dict) -> GrayscaleConfig:
     )  # fmt: skip
 
 
+# The types every road-network scenario has (exit-v0 adds ExitObservation).
+NETWORK_OBSERVATION_TYPES = (
+    "Kinematics", "TimeToCollision", "GrayscaleObservation", "LidarObservation",
+)  # fmt: skip
+
 # highway-env's type names, to tell an unsupported type from a misspelt one.
 HIGHWAY_ENV_OBSERVATIONS = (
     "Kinematics", "TimeToCollision", "OccupancyGrid", "KinematicsGoal",

@@ -219,6 +219,12 @@ SUITE = {
     "u-turn-v0": ("u-turn-v0", {}),
     "u-turn-v1": ("u-turn-v1", {}),
     "u-turn-kinematics": ("u-turn-v0", {"observation": {"type": "Kinematics"}}),
+    # LidarObservation on road networks (merge-v0's obstacle is traced too).
+    "merge-lidar": ("merge-v0", {"observation": {"type": "LidarObservation"}}),
+    "roundabout-lidar": ("roundabout-v0", {"observation": {"type": "LidarObservation"}}),
+    "exit-lidar": ("exit-v0", {"observation": {"type": "LidarObservation"}}),
+    "two-way-lidar": ("two-way-v0", {"observation": {"type": "LidarObservation"}}),
+    "u-turn-lidar": ("u-turn-v0", {"observation": {"type": "LidarObservation"}}),
 }
 
 

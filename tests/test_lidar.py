@@ -129,7 +129,20 @@ def test_bad_config_is_refused(obs_config, match):
         jaxhighway.make("highway-v0", {"observation": LIDAR | obs_config})
 
 
-def test_road_networks_are_not_implemented():
-    for env_id in ("merge-v0", "roundabout-v0", "exit-v0"):
-        with pytest.raises(NotImplementedError, match="LidarObservation"):
-            jaxhighway.make(env_id, {"observation": LIDAR})
+def test_road_network_obstacles_are_traced_as_highway_env_traces_them(x64):
+    """On merge-v0 the static obstacle (road.objects, 2 x 2 m, speed 0) is traced after
+    the vehicles: with the ego 15 m behind it on the merge lane, its sectors read its
+    distance and the ego's closing speed, equal to highway-env's grid to the bit."""
+    from parity import from_highway_env
+
+    hw = make_hw("merge-v0", {"observation": LIDAR})
+    u = hw.unwrapped
+    obstacle = u.road.objects[0]
+    set_vehicle(u.road, u.vehicle, position=obstacle.position - np.array([15.0, 0.0]),
+                heading=0.0, speed=20.0)  # fmt: skip
+    env, params, state = from_highway_env(hw)
+    obs = np.asarray(jax.jit(env.observe)(state, params))
+    obs_hw = u.observation_type.observe()
+    np.testing.assert_array_equal(obs, obs_hw)
+    ahead = obs[0]  # sector 0: east, along the lane
+    np.testing.assert_allclose(ahead * 60, [14.0, -20.0], rtol=1e-6)  # 15 m - 1 m, -20 m/s

@@ -32,6 +32,7 @@ import numpy as np
 from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaults
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
 from jaxhighway.network_traffic import Obstacles
+from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.params import (
     action_config,
     idm_defaults,
@@ -99,9 +100,7 @@ def spawn_offset(spacing, speed, lanes_count: int):
 class ExitScenario:
     name = "exit"
     ids = ("exit-v0", "exit-v1")
-    observation_types = (
-        "ExitObservation", "Kinematics", "TimeToCollision", "GrayscaleObservation",
-    )  # fmt: skip
+    observation_types = ("ExitObservation", *NETWORK_OBSERVATION_TYPES)
 
     def default_config(self, env_id: str) -> dict:
         cfg = highway_defaults("highway-v0")

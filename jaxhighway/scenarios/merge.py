@@ -33,6 +33,7 @@ from jaxhighway.network import (
     StraightLane,
 )
 from jaxhighway.network_traffic import Obstacles
+from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.params import (
     action_config,
     idm_defaults,
@@ -118,7 +119,7 @@ def make_road() -> tuple[RoadNetwork, list[np.ndarray]]:
 
 class MergeScenario:
     name = "merge"
-    observation_types = ("Kinematics", "TimeToCollision", "GrayscaleObservation")
+    observation_types = NETWORK_OBSERVATION_TYPES
     ids = ("merge-v0", "merge-v1")
     MAX_AGENTS = len(AGENT_SPOTS)
     # No time limit in highway-env; fixed-length rollouts stop here (EnvPool's cap).

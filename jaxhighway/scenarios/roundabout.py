@@ -38,6 +38,7 @@ from jaxhighway.network import (
     StraightLane,
 )
 from jaxhighway.network_traffic import Obstacles
+from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.params import (
     action_config,
     idm_defaults,
@@ -140,7 +141,7 @@ def make_road() -> RoadNetwork:
 class RoundaboutScenario:
     name = "roundabout"
     ids = ("roundabout-v0", "roundabout-v1")
-    observation_types = ("Kinematics", "TimeToCollision", "GrayscaleObservation")
+    observation_types = NETWORK_OBSERVATION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
 
     def default_config(self, env_id: str) -> dict:

@@ -31,6 +31,7 @@ from jaxhighway.lanes import heading_at
 from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, RoadNetwork
 from jaxhighway.network import StraightLane as Straight
 from jaxhighway.network_traffic import Obstacles
+from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.params import (
     action_config,
     idm_defaults,
@@ -76,7 +77,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 class TwoWayScenario:
     name = "two-way"
     ids = ("two-way-v0",)
-    observation_types = ("TimeToCollision", "Kinematics", "GrayscaleObservation")
+    observation_types = NETWORK_OBSERVATION_TYPES
     MAX_AGENTS = 2
 
     def default_config(self, env_id: str) -> dict:

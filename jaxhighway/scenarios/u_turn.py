@@ -40,6 +40,7 @@ from jaxhighway.network import (
     StraightLane,
 )
 from jaxhighway.network_traffic import Obstacles
+from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.params import (
     action_config,
     idm_defaults,
@@ -104,7 +105,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 class UTurnScenario:
     name = "u-turn"
     ids = ("u-turn-v0", "u-turn-v1")
-    observation_types = ("TimeToCollision", "Kinematics", "GrayscaleObservation")
+    observation_types = NETWORK_OBSERVATION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
     destinations = (DESTINATION,)
 
