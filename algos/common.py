@@ -41,11 +41,11 @@ class RunConfig:
         "default", "TimeToCollision", "OccupancyGrid", "LidarObservation", "GrayscaleObservation"
     ] = "default"
     """Each agent's observation: the env id's own (Kinematics), or highway-env's
-    TimeToCollision grid (3 x 3 x 10 at 1 Hz), OccupancyGrid (its default
-    features on an 11 x 11 grid) or LidarObservation (16 cells), highway ids only, with
-    highway-env's default options, or GrayscaleObservation (4 stacked 128 x 64 frames at
-    1.75 px/m, highway-env's example; every id); the MLPs flatten them (the DQN's
-    network='cnn' / 'nature_cnn' convolve the grids / frames)."""
+    TimeToCollision grid (3 x 3 x 10 at 1 Hz), LidarObservation (16 cells), OccupancyGrid
+    (its default features on an 11 x 11 grid; highway ids only), with highway-env's
+    default options, or GrayscaleObservation (4 stacked 128 x 64 frames at 1.75 px/m,
+    highway-env's example); the MLPs flatten them (the DQN's network='cnn' /
+    'nature_cnn' convolve the grids / frames)."""
     action: Literal["DiscreteMetaAction", "DiscreteAction", "ContinuousAction"] = (
         "DiscreteMetaAction"
     )
