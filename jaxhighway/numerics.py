@@ -163,8 +163,13 @@ def two_products(x0: Array, y0: Array, x1: Array, y1: Array, mode: str) -> Array
 
 def dot2(x0: Array, x1: Array, y0: Array, y1: Array, exact: bool = False) -> Array:
     """x0 y0 + x1 y1; with `exact`, rounded as this machine's NumPy rounds a 2-vector
-    `np.dot` (`numpy_dot_rounding`)."""
-    return two_products(x0, y0, x1, y1, numpy_dot_rounding() if exact else "plain")
+    `np.dot` (`numpy_dot_rounding`), whose sum starts from +0.0 (BLAS's accumulator): a
+    zero result is +0.0, never -0.0 (which decides the sign of an infinity divided by it,
+    as in highway-env's ray-rectangle test)."""
+    if not exact:
+        return two_products(x0, y0, x1, y1, "plain")
+    total = two_products(x0, y0, x1, y1, numpy_dot_rounding())
+    return jnp.where(total == 0, jnp.zeros((), total.dtype), total)
 
 
 @functools.cache

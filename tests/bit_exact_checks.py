@@ -40,6 +40,8 @@ KNIFE_EDGES = [
     ("roundabout-v0", {}, 2),
     ("roundabout-v1", {}, 9),
     ("roundabout-generic-v1", {"roundabout_lanes": 1, "vehicles_count": 25}, 3),
+    # A Lidar ray parallel to a rectangle's side: np.dot's +0.0 decides the infinities.
+    ("u-turn-v0", {"observation": {"type": "LidarObservation"}}, 9),
 ]
 
 

@@ -30,5 +30,5 @@ def test_bit_exact_checks_in_fma_free_process():
 
 @pytest.mark.slow
 def test_every_bit_exact_check_in_fma_free_process():
-    # lane kernels, the replay, KNIFE_EDGES (11) and KINEMATIC_EGOS (3) (and vmap)
-    assert _run_checks().count("bit-identical") == 16
+    # lane kernels, the replay, KNIFE_EDGES (12) and KINEMATIC_EGOS (3) (and vmap)
+    assert _run_checks().count("bit-identical") == 17

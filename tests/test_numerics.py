@@ -30,6 +30,15 @@ def test_dot2_rounds_as_numpy_dot(x64):
     assert numerics.numpy_dot_rounding() in ("plain", "fma10", "fma01")
 
 
+def test_dot2_zero_is_positive_as_numpy_dot(x64):
+    """np.dot sums from +0.0 (BLAS's accumulator), so (0, -60) . (-1, 0) is +0.0 where
+    0 * -1 + -60 * 0 is -0.0; highway-env's ray-rectangle test divides by it."""
+    x, y = np.array([0.0, -60.0]), np.array([-1.0, 0.0])
+    assert not np.signbit(np.dot(x, y)) and np.signbit(x[0] * y[0] + x[1] * y[1])
+    ours = jax.jit(lambda a, b: numerics.dot2(a[0], a[1], b[0], b[1], True))(x, y)
+    assert float(ours) == 0.0 and not np.signbit(np.asarray(ours))
+
+
 def test_elementwise_chain_is_one_numpy_expression(x64):
     x = np.random.default_rng(3).uniform(-1, 1, 5_000)
 
