@@ -366,34 +366,46 @@ def road_layer(focus: Array, camera: Camera) -> Array:
     return mask
 
 
-def sprite_image(
-    side: int, body: tuple[int, int, int, int], lights: tuple[tuple[int, int, int, int], ...] = ()
-) -> np.ndarray:
-    """int8 (side, side) unrotated sprite (rows y, columns x): 0 transparent, 1 body, 2
-    headlight, 3 outline, drawn as VehicleGraphics.display draws its surface (the filled
-    body, the headlights, then a 1 px outline of the body)."""
-    image = np.zeros((side, side), np.int8)
-    for (x, y, w, h), value in [(body, 1), *((light, 2) for light in lights)]:
-        image[y : y + h, x : x + w] = value
-    x, y, w, h = body
-    image[y, x : x + w] = image[y + h - 1, x : x + w] = 3
-    image[y : y + h, x] = image[y : y + h, x + w - 1] = 3
-    return image
+# A sprite: (side [px] of its square surface, body rect, headlight rects), rects (x, y,
+# w, h) [px] as VehicleGraphics.display draws them.
+Sprite = tuple[int, tuple[int, int, int, int], tuple[tuple[int, int, int, int], ...]]
 
 
-def vehicle_image(camera: Camera) -> np.ndarray:
-    """The vehicles' unrotated sprite (`sprite_image`) at the camera's scaling."""
+def vehicle_sprite(camera: Camera) -> Sprite:
+    """The vehicles' sprite at the camera's scaling."""
     rects = camera.sprite
     side = camera.pix(LENGTH + 2 * TIRE_LENGTH)
-    return sprite_image(side, rects["body"], (rects["light_left"], rects["light_right"]))
+    return side, rects["body"], (rects["light_left"], rects["light_right"])
 
 
-def obstacle_image(camera: Camera) -> np.ndarray:
-    """The obstacles' unrotated sprite (RoadObjectGraphics.display): body and outline."""
-    return sprite_image(camera.pix(OBSTACLE_LENGTH), camera.obstacle_sprite)
+def obstacle_sprite(camera: Camera) -> Sprite:
+    """The obstacles' sprite (RoadObjectGraphics.display): a body and its outline."""
+    return camera.pix(OBSTACLE_LENGTH), camera.obstacle_sprite, ()
 
 
-def rotated_sprites(heading: Array, image: np.ndarray) -> tuple[Array, Array]:
+def sprite_classes(dx: Array, dy: Array, sprite: Sprite) -> Array:
+    """Class of the unrotated sprite's pixel at 16.16 fixed-point source coordinates (dx,
+    dy) (column dx >> 16, row dy >> 16), int32: 0 transparent (also outside the sprite),
+    1 body, 2 headlight, 3 outline, as drawn in that order (the filled body, the
+    headlights, then a 1 px outline of the body). Compared in fixed point (u >= x is
+    dx >= x 2^16): no shifts and no table lookup (gathers are slow on XLA:CPU)."""
+    _, body, lights = sprite
+    one = 65536
+
+    def inside(rect):
+        x, y, w, h = rect
+        return (dx >= x * one) & (dx < (x + w) * one) & (dy >= y * one) & (dy < (y + h) * one)
+
+    bx, by, bw, bh = body
+    in_body = inside(body)
+    interior = inside((bx + 1, by + 1, bw - 2, bh - 2))
+    classes = jnp.where(in_body, 1, 0)
+    for light in lights:
+        classes = jnp.where(inside(light), 2, classes)
+    return jnp.where(in_body & ~interior, 3, classes).astype(jnp.int32)
+
+
+def rotated_sprites(heading: Array, sprite: Sprite) -> tuple[Array, Array]:
     """Sprites rotated and placed as highway-env's `blit_rotate` does with pygame.
 
     The image of each object is rotated by np.rad2deg(-h) degrees (h = heading, 0 within
@@ -405,7 +417,7 @@ def rotated_sprites(heading: Array, image: np.ndarray) -> tuple[Array, Array]:
 
     Args:
         heading: (N,) [rad].
-        image: (L, L) int8 sprite classes (`sprite_image`), static.
+        sprite: the unrotated sprite (side L, rects), static (`sprite_classes`).
 
     Returns:
         (classes (N, P, P) int32 of the rotated image's pixels (rows, columns; 0 outside
@@ -416,7 +428,7 @@ def rotated_sprites(heading: Array, image: np.ndarray) -> tuple[Array, Array]:
     transform.rotate and math.Vector2.rotate.
     """
     f = heading.dtype
-    side = image.shape[0]
+    side = sprite[0]
     patch = int(side * math.sqrt(2)) + 1
     h = jnp.where(jnp.abs(heading) > STRAIGHT_HEADING, heading, 0.0)
     angle = -h * (180 / math.pi)  # np.rad2deg
@@ -446,19 +458,18 @@ def rotated_sprites(heading: Array, image: np.ndarray) -> tuple[Array, Array]:
     centre = per_object(n // 2) - j
     dx = per_object(ax) + per_object(isin) * centre + per_object(offset) + per_object(icos) * i
     dy = per_object(ay) - per_object(icos) * centre + per_object(offset) + per_object(isin) * i
-    top = side * 65536 - 1
     inside = (i < per_object(n)) & (j < per_object(n))
-    inside &= per_object(quarter) | ((dx >= 0) & (dy >= 0) & (dx <= top) & (dy <= top))
-    # rotate90: (angle / 90) % 4 counter-clockwise turns (C's division and remainder).
+    # rotate90: (angle / 90) % 4 counter-clockwise turns (C's division and remainder),
+    # as the centres of the source pixels they copy.
     q = jnp.trunc(angle32 / 90).astype(jnp.int32)
     turns = per_object(jnp.remainder(q, 4))  # C's negative remainders + 4
     last = side - 1
     u90 = jnp.select([turns == 1, turns == 2, turns == 3], [last - j, last - i, j], i)
     v90 = jnp.select([turns == 1, turns == 2, turns == 3], [i, last - j, last - i], j)
-    u = jnp.where(per_object(quarter), u90, dx >> 16)
-    v = jnp.where(per_object(quarter), v90, dy >> 16)
-    u, v = jnp.clip(u, 0, last), jnp.clip(v, 0, last)
-    classes = jnp.where(inside, jnp.asarray(image, jnp.int32)[v, u], 0)
+    quarter3 = per_object(quarter)
+    dx = jnp.where(quarter3, u90 * 65536 + 32768, dx)
+    dy = jnp.where(quarter3, v90 * 65536 + 32768, dy)
+    classes = jnp.where(inside, sprite_classes(dx, dy, sprite), 0)
     # blit_rotate's corner: Vector2.rotate(angle) of the box corners and of the pivot
     # (in radians in [0, 2 pi), exact quarter turns within its epsilon 1e-6).
     a = jnp.fmod(angle * (math.pi / 180), 2 * math.pi)
@@ -485,7 +496,7 @@ def _sprite_pixels(
     position: Array,
     focus: Array,
     heading: Array,
-    image: np.ndarray,
+    sprite: Sprite,
     camera: Camera,
     origin: Array | None = None,
 ) -> tuple[Array, Array]:
@@ -505,8 +516,8 @@ def _sprite_pixels(
         rel = jnp.clip(position - origin, -1e5, 1e5)
         px = _to_pixel(rel[:, 0], 0.0, 0.0, s)
         py = _to_pixel(rel[:, 1], 0.0, 0.0, s)
-    cls, corner = rotated_sprites(heading, image)
-    half = image.shape[0] / 2
+    cls, corner = rotated_sprites(heading, sprite)
+    half = sprite[0] / 2
     # blit_rotate: pos - origin_pos + corner, left to right; blit truncates towards zero.
     left = jnp.trunc(px.astype(corner.dtype) - half + corner[:, 0]).astype(jnp.int32)
     top = jnp.trunc(py.astype(corner.dtype) - half + corner[:, 1]).astype(jnp.int32)
@@ -539,7 +550,7 @@ def _render(
     # With x64 the vehicles' pixels are highway-env's int((p - origin) * S); in float32
     # relative to the focus (the ego exactly on its pixel far down the road).
     origin = frame_origin(focus, camera) if position.dtype == jnp.float64 else None
-    cls, index = _sprite_pixels(position, focus, heading, vehicle_image(camera), camera, origin)
+    cls, index = _sprite_pixels(position, focus, heading, vehicle_sprite(camera), camera, origin)
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = (jnp.arange(n, dtype=jnp.int32) * 16 + kind * 4)[:, None, None] + cls
     winner = jnp.full(h * w, -1, jnp.int32).at[index.ravel()].max(code.ravel(), mode="drop")
@@ -573,7 +584,7 @@ def _render_network(
     # Obstacles then vehicles (EnvViewer.display), merged as in `_render`: obstacle j gets
     # code j * 16 + OBSTACLE_KIND * 4 + class, vehicle slot i (i + M) * 16 + kind * 4 + class.
     n, m = position.shape[0], obstacle_position.shape[0]
-    cls, index = _sprite_pixels(position, focus, heading, vehicle_image(camera), camera, origin)
+    cls, index = _sprite_pixels(position, focus, heading, vehicle_sprite(camera), camera, origin)
     kind = jnp.where(crashed, 0, jnp.where(is_controlled, 1, 2)).astype(jnp.int32)
     code = ((jnp.arange(n, dtype=jnp.int32) + m) * 16 + kind * 4)[:, None, None] + cls
     index = jnp.where(present[:, None, None], index, h * w)  # absent: dropped below
@@ -581,7 +592,7 @@ def _render_network(
     if m:
         o_cls, o_index = _sprite_pixels(
             obstacle_position.astype(position.dtype), focus,
-            obstacle_heading.astype(heading.dtype), obstacle_image(camera), camera, origin,
+            obstacle_heading.astype(heading.dtype), obstacle_sprite(camera), camera, origin,
         )  # fmt: skip
         o_code = (jnp.arange(m, dtype=jnp.int32) * 16 + OBSTACLE_KIND * 4)[:, None, None] + o_cls
         index = jnp.concatenate([o_index.ravel(), index])

@@ -161,6 +161,7 @@ def test_bad_config_names_the_key(env_id, key, value):
         jaxhighway.make(env_id, config)
 
 
+@pytest.mark.slow  # the default suite's time budget (merge's and roundabout's run)
 def test_multi_agent_generic_scenarios_run_inside_jit():
     for env_id in DENSE:
         env, params = jaxhighway.make(env_id, jaxhighway.multi_agent_config(3, 4, env_id))

@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from helpers import slow_except
 
 import jaxhighway
 from parity.grayscale_agreement import GRAYSCALE, compare_episode
@@ -61,7 +62,9 @@ def test_multi_agent_views_and_adapter_space():
     assert space == gym.spaces.Box(0, 255, (4, 128, 64), np.uint8)
 
 
-@pytest.mark.parametrize("env_id", ["highway-fast-v0", "roundabout-v0", "u-turn-v0"])
+@pytest.mark.parametrize(
+    "env_id", slow_except(["highway-fast-v0", "roundabout-v0", "u-turn-v0"], {1})
+)
 def test_frames_are_highway_envs_x64(x64, env_id):
     """With x64 the frames of a random-action episode (turning vehicles included) are
     highway-env's, pixel for pixel."""

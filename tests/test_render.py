@@ -219,6 +219,7 @@ def test_pixels_match_highway_env():
 
 
 @pytest.mark.parity
+@pytest.mark.slow  # the default suite's time budget: tests/test_grayscale.py's frames too
 def test_frames_with_turning_vehicles_are_highway_envs_x64(x64):
     """With x64 every frame of a random-action episode equals highway-env's rgb_array
     frame, the sprites of lane-changing vehicles (pygame's rotation) included."""

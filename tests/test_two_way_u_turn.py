@@ -50,7 +50,7 @@ def test_road_is_highway_envs(env_id, module):
             ("two-way-v0", {"observation": {"type": "Kinematics"}}, "random", 3),
             ("u-turn-v0", {"observation": {"type": "Kinematics"}}, "lanes", 4),
         ],
-        {0, 1},
+        {1},
     ),
 )
 def test_lockstep_with_highway_env(x64, env_id, config, policy, seed):
