@@ -38,6 +38,8 @@ DISCRETE_ACTION_DEFAULTS = {**CONTINUOUS_DEFAULTS, "type": "DiscreteAction", "ac
 # At most this many discrete actions (actions_per_axis ** 2, an action table on device).
 MAX_DISCRETE_ACTIONS = 2**16
 
+# The action types of one vehicle (each also inside MultiAgentAction).
+ACTION_TYPES = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
 HIGHWAY_ENV_ACTIONS = (
     "DiscreteMetaAction",
     "DiscreteAction",

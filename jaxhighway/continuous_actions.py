@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
+from jaxhighway.actions import IDLE_ID, action_ids
 from jaxhighway.constants import MAX_SPEED, MIN_SPEED
 from jaxhighway.numerics import elementwise
 from jaxhighway.params import EnvConfig
@@ -40,15 +41,21 @@ def as_kinematic_controlled(vehicles: Vehicles, config: EnvConfig) -> Vehicles:
     says so (ContinuousAction, DiscreteAction): no target lane (`NO_TARGET_LANE`) and a
     target speed of 0, which is what the traffic's IDM assumes of a vehicle without one
     (`getattr(ego_vehicle, "target_speed", 0)` in IDMVehicle.acceleration: MOBIL then
-    predicts that such a vehicle brakes hard behind a lane changer). Unchanged otherwise."""
+    predicts that such a vehicle brakes hard behind a lane changer), and no route (a plain
+    Vehicle has no `plan_route_to`: highway-env's scenarios catch its AttributeError).
+    Unchanged otherwise."""
     if not config.continuous_action:
         return vehicles
     c = vehicles.is_controlled
     target = jnp.where(c, NO_TARGET_LANE, vehicles.target_lane_index).astype(jnp.int32)
+    route = vehicles.route
+    if route is not None:  # empty: the head past the last element
+        route = route.replace(head=jnp.where(c, route.roads.shape[-1], route.head))
     return vehicles.replace(
         target_lane_index=target,
         target_speed=jnp.where(c, 0.0, vehicles.target_speed),
         speed_index=jnp.where(c, 0, vehicles.speed_index),  # no speed grid either
+        route=route,
     )
 
 
@@ -137,6 +144,28 @@ def commands(action: Array, config: EnvConfig, num_agents: int, dtype, exact: bo
     return zeros.at[0].set(acc.reshape(-1)[0]), zeros.at[0].set(steering.reshape(-1)[0])
 
 
+def lane_change_ids(action, config: EnvConfig, num_agents: int) -> Array:
+    """(num_agents,) int32: the ids that a scenario's `lane_change_reward` (highway-env's
+    `action in [0, 2]`, about the raw action) reads for kinematic controlled vehicles.
+
+    DiscreteAction: the action ids (`actions.action_ids`). ContinuousAction with one axis:
+    0 or 2 where the raw value equals it, else 1, as `np.array([a]) in [0, 2]`; with two
+    axes highway-env raises (an array's truth value is ambiguous) and jaxhighway reads 1
+    (no lane change) for each vehicle. Without MultiAgentAction the other vehicles read 1.
+    """
+    if config.action_type == "DiscreteAction":
+        return action_ids(action, config, num_agents)
+    action = jnp.asarray(action).reshape(-1, config.action_size)
+    if config.action_size == 1:
+        a = action[:, 0]
+        ids = jnp.where(a == 0, 0, jnp.where(a == 2, 2, IDLE_ID)).astype(jnp.int32)
+    else:
+        ids = jnp.full(action.shape[:1], IDLE_ID, jnp.int32)
+    if config.multi_agent_action:
+        return jnp.broadcast_to(ids, (num_agents,))
+    return jnp.full((num_agents,), IDLE_ID, jnp.int32).at[0].set(ids[0])
+
+
 def speed_limits(config: EnvConfig, num_agents: int, dtype) -> tuple[Array, Array]:
     """(min, max) speed [m/s] of each controlled vehicle, (num_agents,) each: `speed_range`
     for the driven ones (ContinuousAction.get_action sets it on them), Vehicle's MIN_SPEED
@@ -166,6 +195,33 @@ def clip_command(
         jnp.minimum(acceleration, 1.0 * (high - speed)),
         jnp.where(speed < low, jnp.maximum(acceleration, 1.0 * (low - speed)), acceleration),
     )
+
+
+def vehicle_speed_limits(command, controlled, num_vehicles: int, config: EnvConfig, dtype):
+    """(min, max) speed [m/s] of every vehicle, (num_vehicles,) each, for
+    `kinematics.step_kinematics`: the command's limits on the controlled vehicles, Vehicle's
+    MIN_SPEED and MAX_SPEED elsewhere; None (the class limits) without `speed_range`."""
+    if command is None or config.speed_range is None:
+        return None
+    low = jnp.full((num_vehicles,), MIN_SPEED, dtype).at[controlled].set(command[2])
+    return low, jnp.full((num_vehicles,), MAX_SPEED, dtype).at[controlled].set(command[3])
+
+
+def commanded(v: Vehicles, controlled, command, command_acc, acc: Array, tan_steering: Array):
+    """One frame's (acceleration, tan steering, stored acceleration command) with the
+    controlled kinematic Vehicles driven by `command` (see `clip_command`).
+
+    Args:
+        v: the vehicles before the frame's kinematics.
+        controlled: (num_agents,) slots.
+        command: (acceleration, tan steering, min speed, max speed), (num_agents,) each.
+        command_acc: (num_agents,) the acceleration command stored by the last frame.
+        acc, tan_steering: (num_vehicles,) every vehicle's decisions.
+    """
+    command_acc = clip_command(v.speed[controlled], v.crashed[controlled], command_acc,
+                               command[2], command[3])  # fmt: skip
+    tan_steering = tan_steering.at[controlled].set(command[1])
+    return acc.at[controlled].set(command_acc), tan_steering, command_acc
 
 
 def steering_tangent(steering: Array, exact: bool) -> Array:

@@ -13,13 +13,13 @@ from jax._src import core as jax_core
 
 from jaxhighway.actions import action_ids, apply_meta_action, check_action
 from jaxhighway.collisions import handle_collisions, handle_listed_collisions, listed_pairs
-from jaxhighway.constants import MAX_SPEED, MIN_SPEED
 from jaxhighway.continuous_actions import (
     as_kinematic_controlled,
     check_continuous_action,
-    clip_command,
+    commanded,
     commands,
     speed_limits,
+    vehicle_speed_limits,
 )
 from jaxhighway.continuous_actions import steering_tangent as command_tangent
 from jaxhighway.controller import speed_control, steering_tangent
@@ -139,6 +139,19 @@ class Env:
             bad_action = functools.partial(_raise_if_bad_action, self.env_config, self.num_agents)
             jax.debug.callback(bad_action, jnp.any(ids < 0), action)
         return ids
+
+    def _command(self, action, dtype, device_checks: bool):
+        """The kinematic Vehicles' command of one env step (ContinuousAction,
+        DiscreteAction): (acceleration [m/s2], tan steering, min speed, max speed [m/s]),
+        (num_agents,) each, held over the step's frames (`continuous_actions`)."""
+        c = self.env_config
+        if c.action_type == "DiscreteAction":
+            action = self._action_ids(action, device_checks)
+        else:
+            action = self._continuous_action(action, device_checks)
+        acc, steering = commands(action, c, self.num_agents, dtype, self.bit_exact)
+        low, high = speed_limits(c, self.num_agents, dtype)
+        return acc, command_tangent(steering, self.bit_exact), low, high
 
     def episode_step_bound(self, params) -> int:
         """Env steps after which an episode has surely ended (host int, for fixed-length
@@ -335,11 +348,8 @@ class HighwayEnv(Env):
         dt = c.dt
         exact = self.bit_exact
         controlled = self.controlled
-        limits = None
-        if command is not None and c.speed_range is not None:
-            n, dtype = c.num_vehicles, vehicles.speed.dtype
-            low = jnp.full((n,), MIN_SPEED, dtype).at[controlled].set(command[2])
-            limits = (low, jnp.full((n,), MAX_SPEED, dtype).at[controlled].set(command[3]))
+        limits = vehicle_speed_limits(command, controlled, c.num_vehicles, c,
+                                      vehicles.speed.dtype)  # fmt: skip
 
         def frame(carry, _):
             # `direction` (cos, sin of the headings) is computed once per frame and
@@ -355,10 +365,8 @@ class HighwayEnv(Env):
                 tan_steering = with_linear_steering(v, tan_steering, exact)
             acc = jnp.where(v.is_controlled, speed_control(v.speed, v.target_speed), idm_acc)
             if command is not None:  # kinematic Vehicles: the stored, clipped command
-                command_acc = clip_command(v.speed[controlled], v.crashed[controlled],
-                                           command_acc, command[2], command[3])  # fmt: skip
-                acc = acc.at[controlled].set(command_acc)
-                tan_steering = tan_steering.at[controlled].set(command[1])
+                acc, tan_steering, command_acc = commanded(v, controlled, command, command_acc,
+                                                           acc, tan_steering)  # fmt: skip
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
             v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact,
@@ -391,14 +399,7 @@ class HighwayEnv(Env):
             ids = self._action_ids(action, device_checks)
             vehicles = apply_meta_action(vehicles, self.controlled, ids, params, c)
         else:
-            if c.action_type == "DiscreteAction":
-                action = self._action_ids(action, device_checks)
-            else:
-                action = self._continuous_action(action, device_checks)
-            dtype = vehicles.speed.dtype
-            acc, steering = commands(action, c, self.num_agents, dtype, self.bit_exact)
-            low, high = speed_limits(c, self.num_agents, dtype)
-            command = (acc, command_tangent(steering, self.bit_exact), low, high)
+            command = self._command(action, vehicles.speed.dtype, device_checks)
         vehicles, exhaustive = self._simulate(vehicles, params, command)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state, params)

@@ -14,6 +14,12 @@ from jax import Array
 
 from jaxhighway.collisions import handle_all_pairs
 from jaxhighway.constants import DIAGONAL, LENGTH, OBSTACLE_SIZE, PERCEPTION_DISTANCE
+from jaxhighway.continuous_actions import (
+    as_kinematic_controlled,
+    commanded,
+    lane_change_ids,
+    vehicle_speed_limits,
+)
 from jaxhighway.env import Env, episode_end
 from jaxhighway.kinematics import heading_direction, step_kinematics
 from jaxhighway.lanes import (
@@ -29,6 +35,12 @@ from jaxhighway.network import RoadSpec
 from jaxhighway.network_traffic import Obstacles, act, apply_meta_action
 from jaxhighway.numerics import dot2
 from jaxhighway.observations import kinematics_rows
+from jaxhighway.occupancy_grid import (
+    RELATIVE_FEATURES,
+    finish,
+    grid_values,
+    network_road_cells,
+)
 from jaxhighway.params import (
     EnvConfig,
     IDMParams,
@@ -204,7 +216,8 @@ class NetworkEnv(Env):
     # ------------------------------------------------------------------ pure API
     def reset_env(self, key: Array, params: NetworkParams) -> tuple[Array, EnvState]:
         """Sample a new episode (no auto-reset logic)."""
-        vehicles = self.scenario.spawn(key, params, self)
+        vehicles = as_kinematic_controlled(self.scenario.spawn(key, params, self),
+                                           self.env_config)  # fmt: skip
         state = EnvState(
             vehicles=vehicles, time=jnp.zeros((), float_dtype()), steps=jnp.zeros((), jnp.int32)
         )
@@ -225,6 +238,10 @@ class NetworkEnv(Env):
                 )  # fmt: skip
 
             obs = jax.vmap(one)(observers)
+        elif c.obs_type == "OccupancyGrid":
+            obs = jax.vmap(self._occupancy_grid_one, in_axes=(None, None, 0))(
+                state.vehicles, params, observers
+            )
         elif c.obs_type == "LidarObservation":
             obs = jax.vmap(observe_lidar, in_axes=(None, 0, None, None, None, None, None))(
                 state.vehicles, observers, c.lidar_cells, c.lidar_range, c.lidar_normalize,
@@ -248,6 +265,47 @@ class NetworkEnv(Env):
             jnp.asarray(self.roads_leaving_end),
         )  # fmt: skip
 
+    def _vehicle_table(self, v: Vehicles, lanes: LaneTable, intentions: bool):
+        """Every `Vehicle.to_dict()` feature of every vehicle, absolute, (N,) each, and
+        the local coordinates (s, r) of each on its lane; `intentions`: the destination
+        direction in cos_d, sin_d (else 0).
+
+        Source: highway_env/vehicle/kinematics.py::Vehicle.to_dict
+        """
+        exact = self.bit_exact
+        n, f = v.speed.shape[0], v.speed.dtype
+        own = lanes.take(v.lane_index)
+        s, r = local_coordinates(own, v.position, exact)
+        direction = v.direction
+        intention = jnp.zeros((n, 2), f)
+        if intentions and v.route is not None:
+            intention = destination_direction(
+                v.route, self.topology.road_lanes, lanes, v.position, exact
+            )
+        table = {
+            "presence": jnp.ones(n, f), "x": v.position[:, 0], "y": v.position[:, 1],
+            "vx": v.speed * direction[:, 0], "vy": v.speed * direction[:, 1],
+            "heading": v.heading, "cos_h": direction[:, 0], "sin_h": direction[:, 1],
+            "cos_d": intention[:, 0], "sin_d": intention[:, 1], "long_off": s, "lat_off": r,
+            "ang_off": local_angle(own, v.heading, s, exact),
+        }  # fmt: skip
+        return table, own, s
+
+    def _occupancy_grid_one(self, v: Vehicles, params: NetworkParams, observer: Array):
+        """Source: highway_env/envs/common/observation.py::OccupancyGridObservation.observe
+        (`to_dict(observer)`: intentions observed, x, y, vx, vy relative; vehicles only,
+        no obstacles)."""
+        grid, exact = self.env_config.occupancy_grid, self.bit_exact
+        table, _, _ = self._vehicle_table(v, params.lanes, intentions=True)
+        for key in RELATIVE_FEATURES:
+            table[key] = table[key] - table[key][observer]
+        direction = heading_direction(v.heading[observer], exact)
+
+        def road():
+            return network_road_cells(params.lanes, v.position[observer], direction, grid, exact)
+
+        return finish(grid_values(table, v.present, direction, grid, road, exact), grid)
+
     def _observe_one(self, v: Vehicles, params: NetworkParams, observer: Array) -> Array:
         """Source: highway_env/envs/common/observation.py::KinematicObservation.observe,
         road/road.py::Road.close_objects_to, vehicle/kinematics.py::Vehicle.to_dict."""
@@ -255,21 +313,7 @@ class NetworkEnv(Env):
         lanes, obstacles = params.lanes, params.obstacles
         n, m = v.speed.shape[0], obstacles.position.shape[0]
         f = v.speed.dtype
-        own = lanes.take(v.lane_index)
-        s, r = local_coordinates(own, v.position, exact)
-        direction = v.direction
-        intention = jnp.zeros((n, 2), f)
-        if c.observe_intentions and v.route is not None:
-            intention = destination_direction(
-                v.route, self.topology.road_lanes, lanes, v.position, exact
-            )
-        vehicle_table = {
-            "presence": jnp.ones(n, f), "x": v.position[:, 0], "y": v.position[:, 1],
-            "vx": v.speed * direction[:, 0], "vy": v.speed * direction[:, 1],
-            "heading": v.heading, "cos_h": direction[:, 0], "sin_h": direction[:, 1],
-            "cos_d": intention[:, 0], "sin_d": intention[:, 1], "long_off": s, "lat_off": r,
-            "ang_off": local_angle(own, v.heading, s, exact),
-        }  # fmt: skip
+        vehicle_table, own, s = self._vehicle_table(v, lanes, c.observe_intentions)
         ob_position = obstacles.position.astype(f)
         ob_heading = obstacles.heading.astype(f)
         zeros = jnp.zeros(m, f)
@@ -306,46 +350,62 @@ class NetworkEnv(Env):
             close = close & jnp.concatenate([v.present, jnp.ones(m, bool)])
         return kinematics_rows(feats, observer, close, jnp.abs(lane_distance), c, observer_row)
 
-    def _frames(self, vehicles: Vehicles, params: NetworkParams) -> Vehicles:
+    def _frames(self, vehicles: Vehicles, params: NetworkParams, command=None) -> Vehicles:
+        """`n_frames` frames of road.act() and road.step(dt); `command`: the kinematic
+        controlled vehicles' (see `Env._command`), None for MDP vehicles."""
         c, exact = self.env_config, self.bit_exact
         dt = c.dt
         lanes, topo, obstacles = params.lanes, self.topology, params.obstacles
+        controlled = self.controlled
         f = vehicles.speed.dtype
+        limits = vehicle_speed_limits(command, controlled, vehicles.speed.shape[0], c, f)
         # Every lane's coordinates of the obstacles (fixed) and of the vehicles (from each
         # frame's lane update, reused by the next frame's decisions).
         obstacle_s, obstacle_r = on_every_lane(lanes, obstacles.position.astype(f), exact)
 
         def frame(carry, _):
-            v, direction, s, r = carry
+            v, direction, s, r, command_acc = carry
             coordinates = (jnp.concatenate([s, obstacle_s]), jnp.concatenate([r, obstacle_r]))
-            # road.act(): every vehicle decides (controlled ones follow their targets).
+            # road.act(): every vehicle decides (controlled MDP vehicles follow their
+            # targets, kinematic ones their command).
             v, tan_steering, acc = act(v, obstacles, params, lanes, topo, direction, exact,
-                                       coordinates, self.traffic_lane_changes)  # fmt: skip
+                                       coordinates, self.traffic_lane_changes,
+                                       command is None)  # fmt: skip
+            if command is not None:
+                acc, tan_steering, command_acc = commanded(v, controlled, command, command_acc,
+                                                           acc, tan_steering)  # fmt: skip
             # road.step(dt): IDM timers, kinematics and lanes, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact, closest_lane=False)
+            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact,
+                                closest_lane=False, speed_limits=limits)  # fmt: skip
             s, r = on_every_lane(lanes, v.position, exact)
             v = v.replace(lane_index=closest_lane_from(lanes, s, r, v.heading, exact))
             direction = heading_direction(v.heading, exact)
             v = handle_all_pairs(v, dt, exact, direction)
             v = handle_obstacle_collisions(v, obstacles, dt, direction, exact)
-            return (v, direction, s, r), None
+            return (v, direction, s, r, command_acc), None
 
         s, r = on_every_lane(lanes, vehicles.position, exact)
-        carry = (vehicles, heading_direction(vehicles.heading, exact), s, r)
+        command_acc = None if command is None else command[0]
+        carry = (vehicles, heading_direction(vehicles.heading, exact), s, r, command_acc)
         (vehicles, *_), _ = jax.lax.scan(frame, carry, None, length=c.n_frames)
         return vehicles
 
     def _step_env(self, key, state, action, params, device_checks: bool):
         del key
         c = self.env_config
-        ids = self._action_ids(action, device_checks)
         time = state.time + 1 / c.policy_frequency
-        vehicles = apply_meta_action(
-            state.vehicles, self.controlled, ids, params, c, params.lanes, self.topology,
-            self.bit_exact,
-        )  # fmt: skip
-        vehicles = self._frames(vehicles, params)
+        vehicles, command = state.vehicles, None
+        if c.action_type == "DiscreteMetaAction":
+            ids = self._action_ids(action, device_checks)
+            vehicles = apply_meta_action(
+                vehicles, self.controlled, ids, params, c, params.lanes, self.topology,
+                self.bit_exact,
+            )  # fmt: skip
+        else:
+            ids = lane_change_ids(action, c, self.num_agents)
+            command = self._command(action, vehicles.speed.dtype, device_checks)
+        vehicles = self._frames(vehicles, params, command)
         state = EnvState(vehicles=vehicles, time=time, steps=state.steps + c.n_frames)
         obs = self.observe(state, params)
         components = self.scenario.rewards(self, vehicles, ids, params)

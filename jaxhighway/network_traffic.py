@@ -322,7 +322,7 @@ def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array
 def act(
     v: Vehicles, obstacles: Obstacles, params, lanes: LaneTable, topo: RoadTopology,
     direction: Array, exact: bool, coordinates: tuple[Array, Array] | None = None,
-    lane_changes: bool = True,
+    lane_changes: bool = True, controlled_follow_road: bool = True,
 ) -> tuple[Vehicles, Array, Array]:  # fmt: skip
     """Every vehicle's `act()` of one frame, in `road.vehicles` order.
 
@@ -333,7 +333,9 @@ def act(
 
     `coordinates`: as `geometry`'s. `lane_changes=False`: IDM vehicles skip their whole
     lane-change policy (no MOBIL, no abort, no timer reset). Absent vehicles
-    (`v.present`) get no acceleration and no steering.
+    (`v.present`) get no acceleration and no steering. `controlled_follow_road=False`:
+    the controlled vehicles are plain kinematic Vehicles (no target lane, no route), whose
+    acceleration and steering the caller sets from their command.
 
     Returns:
         (vehicles with new targets and timers, tan of the steering angle (N,),
@@ -343,7 +345,7 @@ def act(
     slots = jnp.arange(n, dtype=jnp.int32)
     g = geometry(v, obstacles, lanes, topo, direction, exact, coordinates)
     acting = ~v.is_controlled & ~v.crashed
-    follows = v.is_controlled | acting
+    follows = (v.is_controlled & controlled_follow_road) | acting
     old_target = v.target_lane_index
     route = v.route
     followed, popped = follow_road(lanes, topo, old_target, v.position, exact, route)

@@ -137,7 +137,8 @@ def grayscale_config(obs: dict, cfg: dict) -> GrayscaleConfig:
 
 # The types every road-network scenario has (exit-v0 adds ExitObservation).
 NETWORK_OBSERVATION_TYPES = (
-    "Kinematics", "TimeToCollision", "GrayscaleObservation", "LidarObservation",
+    "Kinematics", "TimeToCollision", "OccupancyGrid", "GrayscaleObservation",
+    "LidarObservation",
 )  # fmt: skip
 
 # highway-env's type names, to tell an unsupported type from a misspelt one.

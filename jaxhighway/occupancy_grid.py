@@ -1,4 +1,4 @@
-"""OccupancyGrid observation on the straight highway. Port of
+"""OccupancyGrid observation, on the straight highway and on road networks. Port of
 highway_env/envs/common/observation.py::OccupancyGridObservation (highway-env 1.12.1),
 with its on-road layer `fill_road_layer_by_lanes`.
 
@@ -10,13 +10,15 @@ absolute; normalised by `features_range`); where several vehicles share a cell t
 earliest in `road.vehicles` order wins (highway-env writes them in reverse order), so
 the first controlled vehicle wins its own cell. The `on_road` layer is 1 in the cells of
 lane-centre waypoints sampled every min(grid_step) m within 100 m (along the lane) of
-the observer. Empty cells are NaN until the output: 0 in float32, and 0 in an
-`as_image` uint8 grid, where a feature of value 0 reads 127.
+the observer, on every lane of the road. Empty cells are NaN until the output: 0 in
+float32, and 0 in an `as_image` uint8 grid, where a feature of value 0 reads 127.
 
 Every step rounds as highway-env's NumPy code: the divisions are IEEE ones
 (`utils.divide`), the waypoints are `np.arange`'s, and with `exact` the rotation rounds
 as NumPy's 2 x 2 matmul (`numerics.matvec2`).
 """
+
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp
@@ -24,6 +26,7 @@ from jax import Array
 
 from jaxhighway.constants import LANE_LENGTH, LANE_WIDTH
 from jaxhighway.kinematics import heading_direction
+from jaxhighway.lanes import LaneTable, on_every_lane, position_at
 from jaxhighway.numerics import matvec2
 from jaxhighway.observations import feature_table
 from jaxhighway.params import OccupancyGridConfig
@@ -89,44 +92,75 @@ def cell_index(px: Array, py: Array, direction: Array, grid: OccupancyGridConfig
     return jnp.where(inside, flat, -1)
 
 
-def road_cells(observer_position: Array, direction: Array, lanes_count: int,
-               grid: OccupancyGridConfig, exact: bool) -> Array:  # fmt: skip
-    """(lanes_count * max_waypoints,) flat cells of the on_road layer's waypoints, -1
-    for none (outside the grid, or beyond np.arange's length).
+def waypoints(origin: Array, length: Array, grid: OccupancyGridConfig) -> tuple[Array, Array]:
+    """The on_road layer's waypoints on one lane: np.arange(origin - 100, origin + 100,
+    min(grid_step)) clipped to [0, length], as NumPy computes its elements (start,
+    start + step, then start + i * delta with delta = (start + step) - start).
 
-    Every lane starts at x = 0 along +x, so the observer's s on each is its x, s0: the
-    waypoints are np.arange(s0 - 100, s0 + 100, min(grid_step)) clipped to [0, 10000],
-    whose elements NumPy computes as start, start + step, then start + i * delta with
-    delta = (start + step) - start; their centre-line points are (s, 4 k).
+    Args:
+        origin: () [m] the observer's longitudinal coordinate on the lane.
+        length: () [m] the lane's length.
 
-    Source: highway_env/envs/common/observation.py::OccupancyGridObservation.
-    fill_road_layer_by_lanes, highway_env/road/lane.py::StraightLane.position
+    Returns:
+        (s, valid): (max_waypoints,) [m] and bool (False beyond np.arange's length).
     """
     step = min(grid.grid_step)
     barrier = jax.lax.optimization_barrier
-    ox, oy = observer_position[0], observer_position[1]
     # The barriers keep XLA from folding (s0 + 100) - (s0 - 100) into 200, (start + step)
     # - start into step, and from fusing i * delta into the add (NumPy rounds twice).
-    start, stop = barrier((ox - LANE_PERCEPTION_DISTANCE, ox + LANE_PERCEPTION_DISTANCE))
+    start, stop = barrier((origin - LANE_PERCEPTION_DISTANCE, origin + LANE_PERCEPTION_DISTANCE))
     count = jnp.ceil(divide(stop - start, step))
     second = barrier(start + step)
     delta = second - start
     i = jnp.arange(max_waypoints(grid))
     later = start + barrier(i.astype(start.dtype) * delta)
     s = jnp.where(i == 0, start, jnp.where(i == 1, second, later))
-    s = jnp.clip(s, 0.0, LANE_LENGTH)
+    return jnp.clip(s, 0.0, length), i < count
+
+
+def road_cells(observer_position: Array, direction: Array, lanes_count: int,
+               grid: OccupancyGridConfig, exact: bool) -> Array:  # fmt: skip
+    """(lanes_count * max_waypoints,) flat cells of the on_road layer's waypoints on the
+    straight highway, -1 for none (outside the grid, or beyond np.arange's length).
+
+    Every lane starts at x = 0 along +x, so the observer's s on each is its x, and the
+    centre-line points are (s, 4 k).
+
+    Source: highway_env/envs/common/observation.py::OccupancyGridObservation.
+    fill_road_layer_by_lanes, highway_env/road/lane.py::StraightLane.position
+    """
+    ox, oy = observer_position[0], observer_position[1]
+    s, valid = waypoints(ox, jnp.asarray(LANE_LENGTH, ox.dtype), grid)
     lane_y = LANE_WIDTH * jnp.arange(lanes_count, dtype=s.dtype)
     px = jnp.broadcast_to(s[None, :] - ox, (lanes_count, s.shape[0]))
     py = jnp.broadcast_to(lane_y[:, None] - oy, px.shape)
     cells = cell_index(px, py, direction, grid, exact)
-    return jnp.where(i[None, :] < count, cells, -1).reshape(-1)
+    return jnp.where(valid[None, :], cells, -1).reshape(-1)
+
+
+def network_road_cells(lanes: LaneTable, observer_position: Array, direction: Array,
+                       grid: OccupancyGridConfig, exact: bool) -> Array:  # fmt: skip
+    """(L * max_waypoints,) flat cells of the on_road layer's waypoints on every lane of a
+    road network (straight, sine and circular), -1 for none.
+
+    Source: highway_env/envs/common/observation.py::OccupancyGridObservation.
+    fill_road_layer_by_lanes, highway_env/road/lane.py::*Lane.position
+    """
+    origin, _ = on_every_lane(lanes, observer_position, exact)  # (L,)
+    s, valid = jax.vmap(waypoints, in_axes=(0, 0, None))(origin, lanes.length, grid)
+    rows = jax.tree.map(lambda a: a[:, None] if a.ndim == 1 else a[:, None, :], lanes)
+    points = position_at(rows, s, jnp.zeros_like(s), exact)  # (L, W, 2)
+    px = points[..., 0] - observer_position[0]
+    py = points[..., 1] - observer_position[1]
+    cells = cell_index(px, py, direction, grid, exact)
+    return jnp.where(valid, cells, -1).reshape(-1)
 
 
 def occupancy_grid_values(vehicles: Vehicles, observer: Array, grid: OccupancyGridConfig,
                           lanes_count: int, exact: bool = False) -> Array:  # fmt: skip
-    """highway-env's grid before its clip and cast (`OccupancyGridObservation.grid` after
-    `observe()`): (num_features, nx, ny) in the simulator's float dtype, NaN in the
-    cells no vehicle (or waypoint) fills.
+    """highway-env's grid on the straight highway before its clip and cast
+    (`OccupancyGridObservation.grid` after `observe()`): (num_features, nx, ny) in the
+    simulator's float dtype, NaN in the cells no vehicle (or waypoint) fills.
 
     Args:
         vehicles: the state (lanes along +x from x = 0, lane k at y = 4k).
@@ -137,20 +171,40 @@ def occupancy_grid_values(vehicles: Vehicles, observer: Array, grid: OccupancyGr
     Source: highway_env/envs/common/observation.py::OccupancyGridObservation.observe
     """
     v = vehicles
-    n = v.speed.shape[0]
+    direction = heading_direction(v.heading[observer], exact)
+    return grid_values(
+        vehicle_features(v, observer, exact), v.present, direction, grid,
+        lambda: road_cells(v.position[observer], direction, lanes_count, grid, exact), exact,
+    )  # fmt: skip
+
+
+def grid_values(
+    table: dict[str, Array], present: Array | None, direction: Array,
+    grid: OccupancyGridConfig, road: Callable[[], Array], exact: bool,
+) -> Array:  # fmt: skip
+    """The raw grid (as `occupancy_grid_values`) of any road.
+
+    Args:
+        table: every `Vehicle.to_dict(observer)` feature of every vehicle, (N,) each
+            (x, y, vx, vy relative to the observer).
+        present: (N,) bool, or None (every slot holds a vehicle).
+        direction: (2,) the observer's (cos, sin) heading.
+        grid: the options.
+        road: () -> the on_road layer's flat cells (-1 for none), called if it is a feature.
+        exact: NumPy's rounding of the rotation.
+    """
+    n = table["x"].shape[0]
     nx, ny = grid.cells
     num_cells = nx * ny
     ranges = grid.ranges
-    table = vehicle_features(v, observer, exact)
     normalised = {k: lmap(x, ranges[k], (-1, 1)) if k in ranges else x for k, x in table.items()}
     # The cell of each vehicle, from its normalised x, y mapped back (highway-env's round
     # trip, which can round a position across a cell boundary).
     px, py = (lmap(normalised[k], (-1, 1), ranges[k]) if k in ranges else table[k]
               for k in ("x", "y"))  # fmt: skip
-    direction = heading_direction(v.heading[observer], exact)
     cells = cell_index(px, py, direction, grid, exact)
-    if v.present is not None:
-        cells = jnp.where(v.present, cells, -1)
+    if present is not None:
+        cells = jnp.where(present, cells, -1)
     # The earliest vehicle of each cell (highway-env writes in reverse order: the last
     # write, the earliest vehicle, stays); out-of-grid vehicles go to a spare cell.
     owner = jnp.full(num_cells + 1, n, jnp.int32)
@@ -158,20 +212,20 @@ def occupancy_grid_values(vehicles: Vehicles, observer: Array, grid: OccupancyGr
     owner = owner[:num_cells]
     occupied = owner < n
     owner = jnp.minimum(owner, n - 1)
-    nan = jnp.full(num_cells, jnp.nan, v.speed.dtype)
+    nan = jnp.full(num_cells, jnp.nan, table["x"].dtype)
     layers = []
-    road = None
+    road_layer = None
     for feature in grid.features:
         if feature == "on_road":
-            if road is None:
-                marked = road_cells(v.position[observer], direction, lanes_count, grid, exact)
+            if road_layer is None:
+                marked = road()
                 hit = (
                     jnp.zeros(num_cells + 1, bool)
                     .at[jnp.where(marked >= 0, marked, num_cells)]
                     .set(True)
                 )
-                road = jnp.where(hit[:num_cells], jnp.ones_like(nan), nan)
-            layers.append(road)
+                road_layer = jnp.where(hit[:num_cells], jnp.ones_like(nan), nan)
+            layers.append(road_layer)
         else:
             layers.append(jnp.where(occupied, normalised[feature][owner], nan))
     return jnp.stack(layers).reshape(len(grid.features), nx, ny)

@@ -207,7 +207,8 @@ def reset_from_highway_seed(
         _, state = reset_from_highway_seed(env.inner, params, seed)
         return env.episode_start(state, params)
     if not isinstance(env, HighwayEnv):  # a road-network scenario replays its own draws
-        vehicles = env.scenario.reset_from_seed(env, params, int(seed))
+        vehicles = as_kinematic_controlled(env.scenario.reset_from_seed(env, params, int(seed)),
+                                           env.env_config)  # fmt: skip
         f = float_dtype()
         state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
         return env.observe(state, params), state

@@ -46,6 +46,22 @@ TOLERANCES = (
     else {"atol_position": 1e-6, "atol_obs": 1e-6, "atol_reward": 1e-9}
 )
 # The four traffic classes of jaxhighway.behaviors in equal fractions.
+NETWORK_V0_IDS = ("merge-v0", "roundabout-v0", "exit-v0", "two-way-v0", "u-turn-v0")
+# fmt: off
+EVERY_GRID_FEATURE = ["presence", "x", "y", "vx", "vy", "heading", "cos_h", "sin_h", "cos_d",
+                      "sin_d", "long_off", "lat_off", "ang_off", "on_road"]
+# fmt: on
+# A rotated 12 x 12 grid of 3 m cells as an image, the on-road layer second.
+ALIGNED_GRID = {
+    "type": "OccupancyGrid",
+    "features": ["presence", "on_road", "vx"],
+    "grid_size": [[-18, 18], [-18, 18]],
+    "grid_step": [3, 3],
+    "align_to_vehicle_axes": True,
+    "as_image": True,
+}
+# 5 x 5 actions over [-5, 5] m/s2 x [-pi/4, pi/4] rad (the default ranges).
+DISCRETE_ACTION = {"type": "DiscreteAction", "actions_per_axis": 5}
 EQUAL_MIXTURE = {"IDMVehicle": 1, "LinearVehicle": 1, "AggressiveVehicle": 1, "DefensiveVehicle": 1}
 SUITE = {
     "highway-v0": ("highway-v0", {}),
@@ -106,19 +122,31 @@ SUITE = {
             }
         },
     ),  # fmt: skip
-    "highway-fast-occupancy-aligned": (
-        "highway-fast-v0",
+    "highway-fast-occupancy-aligned": ("highway-fast-v0", {"observation": ALIGNED_GRID}),
+    # OccupancyGrid on road networks: the default grid, and every feature (raw, as an
+    # image) on the roundabout's circular lanes, a rotated one on merge's sine lane.
+    **{
+        f"{env_id.removesuffix('-v0')}-occupancy": (
+            env_id,
+            {"observation": {"type": "OccupancyGrid"}},
+        )
+        for env_id in NETWORK_V0_IDS
+    },
+    "roundabout-occupancy-every-feature": (
+        "roundabout-v0",
         {
             "observation": {
                 "type": "OccupancyGrid",
-                "features": ["presence", "on_road", "vx"],
-                "grid_size": [[-18, 18], [-18, 18]],
-                "grid_step": [3, 3],
-                "align_to_vehicle_axes": True,
+                "features": EVERY_GRID_FEATURE,
+                "features_range": {"x": [-50, 50], "long_off": [0, 1000]},
+                "grid_size": [[-25, 25], [-12, 12]],
+                "grid_step": [2.5, 4],
+                "clip": False,
                 "as_image": True,
             }
         },
     ),  # fmt: skip
+    "merge-occupancy-aligned": ("merge-v0", {"observation": ALIGNED_GRID}),
     # LidarObservation: 16 sectors of 60 m, single- and multi-agent; 32 unnormalised ones.
     "highway-lidar": ("highway-v0", {"observation": {"type": "LidarObservation"}}),
     "multi-agent-lidar": (
@@ -166,11 +194,7 @@ SUITE = {
             }
         },
     ),  # fmt: skip
-    # 5 x 5 actions over [-5, 5] m/s2 x [-pi/4, pi/4] rad (the default ranges).
-    "highway-discrete-action": (
-        "highway-v0",
-        {"action": {"type": "DiscreteAction", "actions_per_axis": 5}},
-    ),
+    "highway-discrete-action": ("highway-v0", {"action": DISCRETE_ACTION}),
     "multi-agent-continuous": (
         "highway-v0",
         {
@@ -219,6 +243,36 @@ SUITE = {
     "u-turn-v0": ("u-turn-v0", {}),
     "u-turn-v1": ("u-turn-v1", {}),
     "u-turn-kinematics": ("u-turn-v0", {"observation": {"type": "Kinematics"}}),
+    # Kinematic controlled vehicles on road networks. merge-v0's and roundabout-v0's
+    # rewards test `action in [0, 2]`, which highway-env can evaluate for a 1-axis
+    # ContinuousAction only; two-way-v0's reward reads an MDP speed_index (refused).
+    "merge-discrete-action": ("merge-v0", {"action": DISCRETE_ACTION}),
+    "merge-continuous-longitudinal": (
+        "merge-v0",
+        {"action": {"type": "ContinuousAction", "lateral": False}},
+    ),
+    "roundabout-discrete-action": ("roundabout-v0", {"action": DISCRETE_ACTION}),
+    "roundabout-continuous-steering": (
+        "roundabout-v0",
+        {"action": {"type": "ContinuousAction", "longitudinal": False}},
+    ),
+    "exit-continuous": ("exit-v0", {"action": {"type": "ContinuousAction"}}),
+    "exit-discrete-action": ("exit-v0", {"action": DISCRETE_ACTION}),
+    "exit-multi-agent-continuous": (
+        "exit-v0",
+        {
+            **multi_agent_config(3, None, "exit-v0"),
+            "action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}},
+        },
+    ),  # fmt: skip
+    "u-turn-continuous": (
+        "u-turn-v0",
+        {"observation": {"type": "Kinematics"}, "action": {"type": "ContinuousAction"}},
+    ),
+    "u-turn-discrete-action": (
+        "u-turn-v0",
+        {"observation": {"type": "Kinematics"}, "action": DISCRETE_ACTION},
+    ),
     # LidarObservation on road networks (merge-v0's obstacle is traced too).
     "merge-lidar": ("merge-v0", {"observation": {"type": "LidarObservation"}}),
     "roundabout-lidar": ("roundabout-v0", {"observation": {"type": "LidarObservation"}}),
@@ -228,7 +282,7 @@ SUITE = {
 }
 
 
-def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
+def run_config(name, env_id, config, seeds, policy, seed0, until_truncated, max_steps=None):
     results = []
     start = time.time()
     for i, seed in enumerate(range(seed0, seed0 + seeds)):
@@ -240,6 +294,7 @@ def run_config(name, env_id, config, seeds, policy, seed0, until_truncated):
                 policy,
                 until_truncated=until_truncated,
                 bit_exact=BIT_EXACT,
+                max_steps=max_steps,
                 **TOLERANCES,
             )
         )
@@ -322,6 +377,13 @@ def main(argv=None):
         action="store_true",
         help="keep stepping after the ego crashes, up to the time limit",
     )
+    p.add_argument(
+        "--max-steps",
+        type=int,
+        default=300,
+        help="stop an episode still running after this many steps (merge-v0 has no time "
+        "limit; a kinematic ego may never reach its end)",
+    )
     p.add_argument("--out", default="parity/results", help="directory for JSON and Markdown")
     p.add_argument(
         "--float32", action="store_true", help="run jaxhighway in float32 (default float64)"
@@ -343,11 +405,9 @@ def main(argv=None):
     for name, env_id, config in configs:
         for policy in args.policy:
             print(f"{name} ({policy}): {env_id} {config}", flush=True)
-            rows.append(
-                run_config(
-                    name, env_id, config, args.seeds, policy, args.seed0, args.until_truncated
-                )
-            )
+            row = run_config(name, env_id, config, args.seeds, policy, args.seed0,
+                             args.until_truncated, args.max_steps)  # fmt: skip
+            rows.append(row)
             # Rewritten after every row, so that a long run keeps what it has measured.
             table = to_markdown(rows)
             with open(os.path.join(args.out, "parity.json"), "w") as f:

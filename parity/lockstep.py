@@ -106,6 +106,7 @@ def run_episode(
     until_truncated: bool = False,
     obs_reward_stop: bool = True,
     bit_exact: bool = False,
+    max_steps: int | None = None,
 ) -> EpisodeResult:
     """Reset highway-env with `seed`, mirror it in jaxhighway, and step both to the end.
 
@@ -119,7 +120,9 @@ def run_episode(
     only discrete events stop the run. `bit_exact` builds the jaxhighway env with
     `jaxhighway.make(..., bit_exact=True)` (the process needs its XLA flag). With
     jaxhighway's `other_vehicles_mixture` in `config`, highway-env's traffic is remixed
-    after its reset (`parity.mixed_traffic`).
+    after its reset (`parity.mixed_traffic`). `max_steps` stops an episode that has not
+    ended after that many steps (merge-v0 has no time limit, and a kinematic ego may
+    never reach its end).
     """
     import gymnasium as gym
     import highway_env  # noqa: F401  (registers the envs)
@@ -178,6 +181,8 @@ def run_episode(
         if truncated_h:
             result.truncated_step = t
         if truncated_h or (terminated_h and not until_truncated):
+            break
+        if max_steps is not None and t + 1 >= max_steps:
             break
         t += 1
     hw.close()

@@ -3,7 +3,7 @@
 
     XLA_FLAGS=--xla_cpu_max_isa=AVX python tests/bit_exact_checks.py [--quick]
 
-`--quick` (the default suite's) runs one knife-edge per scenario family and one kinematic
+`--quick` (the default suite's) runs a highway and a merge knife-edge and one kinematic
 ego; without it every case runs (`pytest -m slow`).
 """
 
@@ -113,7 +113,7 @@ def check_vmap_matches_single(num_envs: int = 3, steps: int = 5) -> None:
 
 
 # One per family: the default suite's subset (the others behind `-m slow`).
-QUICK_KNIFE_EDGES = [KNIFE_EDGES[i] for i in (0, 2, 5, 8)]
+QUICK_KNIFE_EDGES = [KNIFE_EDGES[i] for i in (0, 5)]
 
 
 def check_knife_edges(cases=KNIFE_EDGES) -> None:
@@ -125,22 +125,26 @@ def check_knife_edges(cases=KNIFE_EDGES) -> None:
 
 
 # Kinematic controlled vehicles (ContinuousAction, DiscreteAction): the knife-edge behind a
-# crashed continuous ego (DIVERGENCES item 22), the stored speed-capped command, the grid.
+# crashed continuous ego (DIVERGENCES item 22), the stored speed-capped command, the grid;
+# merge-v1's merger stopping behind its obstacle while the ego reverses (item 26).
 KINEMATIC_EGOS = [
-    ({**MULTI_AGENT, "action": {"type": "MultiAgentAction",
-                                "action_config": {"type": "ContinuousAction"}}}, "gentle", 1),
-    ({"action": {"type": "ContinuousAction", "speed_range": [15, 28], "lateral": False}},
-     "random", 0),
-    ({"action": {"type": "DiscreteAction", "actions_per_axis": 5}}, "random", 1),
+    ("highway-v0", {**MULTI_AGENT, "action": {"type": "MultiAgentAction",
+                    "action_config": {"type": "ContinuousAction"}}}, "gentle", 1),
+    ("highway-v0", {"action": {"type": "ContinuousAction", "speed_range": [15, 28],
+                               "lateral": False}}, "random", 0),
+    ("highway-v0", {"action": {"type": "DiscreteAction", "actions_per_axis": 5}}, "random", 1),
+    ("merge-v1", {"action": {"type": "DiscreteAction", "actions_per_axis": 5}}, "random", 0),
 ]  # fmt: skip
 
 
 def check_kinematic_egos(cases=KINEMATIC_EGOS) -> None:
-    for config, policy, seed in cases:
-        r = run_episode("highway-v0", config, seed, policy, bit_exact=True)
+    for env_id, config, policy, seed in cases:
+        # merge-v0 has no time limit: 40 steps take its knife-edge (step 13)
+        r = run_episode(env_id, config, seed, policy, bit_exact=True, max_steps=40)
         assert r.first_divergence is None, (config, seed, r.mismatches)
         assert not any(r.max_errors.values()), (config, seed, r.max_errors)
-        print(f"{config['action']['type']} seed {seed}: {r.steps} steps bit-identical")
+        kind = config["action"].get("action_config", config["action"])["type"]
+        print(f"{env_id} {kind} seed {seed}: {r.steps} steps bit-identical")
 
 
 def check_lane_kernels() -> None:

@@ -23,12 +23,12 @@ def _run_checks(*args: str) -> str:
 
 
 def test_bit_exact_checks_in_fma_free_process():
-    # lane kernels, the replay, 4 knife-edges (one per scenario family) and one kinematic
-    # ego (and vmap); not imported here: bit_exact_checks turns jax_enable_x64 on at import
-    assert _run_checks("--quick").count("bit-identical") == 7
+    # lane kernels, the replay, 2 knife-edges (highway, merge) and one kinematic ego (and
+    # vmap); not imported here: bit_exact_checks turns jax_enable_x64 on at import
+    assert _run_checks("--quick").count("bit-identical") == 5
 
 
 @pytest.mark.slow
 def test_every_bit_exact_check_in_fma_free_process():
-    # lane kernels, the replay, KNIFE_EDGES (12) and KINEMATIC_EGOS (3) (and vmap)
-    assert _run_checks().count("bit-identical") == 17
+    # lane kernels, the replay, KNIFE_EDGES (12) and KINEMATIC_EGOS (4) (and vmap)
+    assert _run_checks().count("bit-identical") == 18

@@ -126,11 +126,16 @@ def test_unsupported_features_and_types(config, fragments):
     _raises(NotImplementedError, config, *fragments)
 
 
-@pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0"])
+@pytest.mark.parametrize("env_id", ["merge-v0", "roundabout-v0", "exit-v0", "u-turn-v1"])
 @pytest.mark.parametrize("kind", ["ContinuousAction", "DiscreteAction"])
-def test_kinematic_action_types_not_yet_on_road_networks(env_id, kind):
-    _raises(NotImplementedError, {"action": {"type": kind}}, kind, "DiscreteMetaAction",
-            env_id=env_id)  # fmt: skip
+def test_kinematic_action_types_on_road_networks(env_id, kind):
+    config = {"action": {"type": kind}, "observation": {"type": "Kinematics"}}
+    env, _ = jaxhighway.make(env_id, config)
+    assert env.action_shape == ((2,) if kind == "ContinuousAction" else ())
+    if kind == "DiscreteAction":
+        assert env.num_actions == 9
+    # two-way-v0's reward reads an MDP speed index (highway-env raises AttributeError)
+    _raises(ValueError, config, kind, "speed_index", env_id="two-way-v0")
 
 
 # =========================================================================== actions

@@ -165,12 +165,49 @@ def test_unchecked_env_treats_non_finite_actions_as_zero():
          "actions_per_axis"),
         ("highway-v0", {"type": "ContinuousAction", "actions_per_axis": 3}, ValueError,
          "unknown action key"),
-        ("merge-v0", {"type": "ContinuousAction"}, NotImplementedError, "not available on"),
+        ("two-way-v0", {"type": "ContinuousAction"}, ValueError, "speed_index"),
+        ("two-way-v0", {"type": "DiscreteAction"}, ValueError, "speed_index"),
     ],
 )  # fmt: skip
 def test_bad_action_configs(env_id, action, error, match):
     with pytest.raises(error, match=match):
         jaxhighway.make(env_id, config={"action": action})
+
+
+# Kinematic controlled vehicles on road networks (merge-v0's and roundabout-v0's rewards
+# take a 1-axis ContinuousAction in highway-env; u-turn-v0's TimeToCollision needs MDP
+# vehicles). The other parity suites: python -m parity --suite merge-discrete-action ...
+NETWORK_LOCKSTEP = slow_except([
+    ("exit-v0", {"action": {"type": "ContinuousAction"}}),
+    ("merge-v0", {"action": {"type": "ContinuousAction", "lateral": False}}),
+    ("roundabout-v0", DISCRETE_5),
+    ("u-turn-v0", {"observation": {"type": "Kinematics"}, **DISCRETE_5}),
+    ("exit-v0", {**jaxhighway.multi_agent_config(2, None, "exit-v0"),
+                 "action": {"type": "MultiAgentAction",
+                            "action_config": {"type": "ContinuousAction"}}}),
+], {0, 1})  # fmt: skip
+
+
+@pytest.mark.usefixtures("x64")
+@pytest.mark.parity
+@pytest.mark.parametrize(("env_id", "config"), NETWORK_LOCKSTEP)
+def test_lockstep_parity_on_road_networks(env_id, config):
+    r = run_episode(env_id, config, 0, "random", until_truncated=True, max_steps=30)
+    assert r.steps > 5
+    assert r.first_divergence is None, r.mismatches
+    assert r.first_over_tolerance is None, r.mismatches
+
+
+def test_kinematic_ego_on_a_road_network_has_no_route_or_target():
+    env, params = jaxhighway.make("roundabout-v0", CONTINUOUS)
+    obs, state = env.reset(jax.random.key(0), params)
+    v = state.vehicles
+    assert int(v.target_lane_index[0]) == -1 and float(v.target_speed[0]) == 0
+    assert not bool(v.route.at_head()[2][0]) and bool(v.route.at_head()[2][1])
+    _, state, reward, *_ = env.step(jax.random.key(1), state, jnp.asarray([1.0, 0.0]), params)
+    # Full throttle on the ego only: its speed rose, its target is still none.
+    assert float(state.vehicles.speed[0]) > float(v.speed[0])
+    assert int(state.vehicles.target_lane_index[0]) == -1 and np.isfinite(float(reward))
 
 
 def test_time_to_collision_needs_mdp_vehicles():

@@ -8,7 +8,7 @@ import functools
 import jax
 import numpy as np
 import pytest
-from helpers import make_hw, set_vehicle
+from helpers import make_hw, set_vehicle, slow_except
 
 import jaxhighway
 from jaxhighway.occupancy_grid import max_waypoints, occupancy_grid_values
@@ -214,12 +214,46 @@ def test_bad_config_is_refused_before_tracing(obs_config, match):
         jaxhighway.make("highway-v0", {"observation": GRID | obs_config})
 
 
-def test_absolute_and_road_networks_are_not_implemented():
+def test_absolute_is_not_implemented():
     with pytest.raises(NotImplementedError, match="absolute"):
         jaxhighway.make("highway-v0", {"observation": GRID | {"absolute": True}})
-    for env_id in ("merge-v0", "roundabout-v0", "exit-v0"):
-        with pytest.raises(NotImplementedError, match="OccupancyGrid"):
-            jaxhighway.make(env_id, {"observation": GRID})
+
+
+@pytest.mark.parity
+@pytest.mark.parametrize(
+    ("env_id", "obs_config", "seed"),
+    slow_except([
+        # circular lanes' waypoints, every feature (intentions along the routes), raw
+        ("roundabout-v0", EVERY_FEATURE | {"clip": False, "as_image": True}, 0),
+        ("merge-v0", ALIGNED_IMAGE, 1),  # the sine lane, rotated cells
+        ("u-turn-v0", EXAMPLE, 0),
+    ], {0}),
+)  # fmt: skip
+def test_steps_on_road_networks_are_highway_envs(x64, env_id, obs_config, seed):
+    """The observation of highway-env's state (read back each step) along a random-action
+    episode, to the bit (lock-step episodes: `python -m parity --suite merge-occupancy
+    ...`; there an ulp of position drift may move a vehicle or waypoint sitting on a cell
+    edge, as EVERY_FEATURE's edges are on purpose)."""
+    from parity import from_highway_env
+    from parity.state_translate import state_from_highway_env
+
+    hw = make_hw(env_id, {"observation": obs_config}, seed)
+    obs_hw, _ = hw.reset(seed=seed)
+    env, params, state = from_highway_env(hw)
+    observe = jax.jit(env.observe)
+    rng = np.random.default_rng(seed)
+    for step in range(12):
+        obs = np.asarray(observe(state, params))
+        assert obs.dtype == obs_hw.dtype and obs.shape == obs_hw.shape
+        if obs.dtype == np.uint8:
+            np.testing.assert_array_equal(obs, obs_hw, err_msg=f"step {step}")
+        else:  # under jit XLA folds lmap's constants (an ulp); NaN cells are 0 in both
+            np.testing.assert_allclose(obs, obs_hw, rtol=0, atol=1e-6, err_msg=f"step {step}")
+        obs_hw, _, terminated, truncated, _ = hw.step(int(rng.integers(5)))
+        if terminated or truncated:
+            break
+        state = state_from_highway_env(hw)
+    assert step > 3
 
 
 def test_defaults_and_ignored_keys_are_highway_envs():

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxhighway.action_config import ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaults
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
 from jaxhighway.network_traffic import Obstacles
@@ -38,6 +39,7 @@ from jaxhighway.params import (
     idm_defaults,
     mobil_defaults,
     network_env_config,
+    target_speeds,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -101,6 +103,7 @@ class ExitScenario:
     name = "exit"
     ids = ("exit-v0", "exit-v1")
     observation_types = ("ExitObservation", *NETWORK_OBSERVATION_TYPES)
+    action_types = ACTION_TYPES
 
     def default_config(self, env_id: str) -> dict:
         cfg = highway_defaults("highway-v0")
@@ -142,7 +145,7 @@ class ExitScenario:
             reward_weights={name: scalar(cfg.get(name, 0)) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
+            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(cfg["duration"]),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
@@ -238,7 +241,7 @@ class ExitScenario:
         """
         controlled = env.controlled
         dtype = v.speed.dtype
-        target = v.target_lane_index[controlled]
+        target = self._reward_lane(env, v)
         lo, hi = params.reward_speed_range[0], params.reward_speed_range[1]
         local = jnp.asarray([i for _, _, i in env.spec.names], dtype)
         return {
@@ -256,15 +259,22 @@ class ExitScenario:
         normalized = jnp.clip(lmap(total, (low, high), (0, 1)), 0, 1)
         return jnp.where(params.normalize_reward, normalized, total)
 
+    def _reward_lane(self, env, v: Vehicles) -> jax.Array:
+        """(K,) the lane the reward and success read: the target lane of a
+        ControlledVehicle, the current lane of a plain (kinematic) Vehicle."""
+        if env.env_config.continuous_action:
+            return v.lane_index[env.controlled]
+        return v.target_lane_index[env.controlled]
+
     def success(self, env, v: Vehicles) -> jax.Array:
-        """Whether each controlled vehicle's target lane is the exit lane or the ramp.
+        """Whether each controlled vehicle's (target) lane is the exit lane or the ramp.
 
         Source: highway_env/envs/exit_env.py::ExitEnv._is_success
         """
         lanes_count = env.env_config.lanes_count
         goals = jnp.asarray([env.spec.lane_id(("1", "2", lanes_count)),
                              env.spec.lane_id(("2", "exit", 0))])  # fmt: skip
-        return jnp.any(v.target_lane_index[env.controlled][:, None] == goals, axis=-1)
+        return jnp.any(self._reward_lane(env, v)[:, None] == goals, axis=-1)
 
     def info(self, env, v: Vehicles, params) -> dict:
         return {"is_success": self.success(env, v)}

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxhighway.action_config import ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int
 from jaxhighway.network import (
     CONTINUOUS_LINE,
@@ -39,6 +40,7 @@ from jaxhighway.params import (
     idm_defaults,
     mobil_defaults,
     network_env_config,
+    target_speeds,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.placement import place_vehicles
@@ -120,6 +122,7 @@ def make_road() -> tuple[RoadNetwork, list[np.ndarray]]:
 class MergeScenario:
     name = "merge"
     observation_types = NETWORK_OBSERVATION_TYPES
+    action_types = ACTION_TYPES
     ids = ("merge-v0", "merge-v1")
     MAX_AGENTS = len(AGENT_SPOTS)
     # No time limit in highway-env; fixed-length rollouts stop here (EnvPool's cap).
@@ -168,7 +171,7 @@ class MergeScenario:
             reward_weights={name: scalar(cfg[name]) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(True),
-            target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
+            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(np.inf),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
@@ -253,6 +256,8 @@ class MergeScenario:
         names = env.spec.names
         merge_lane = names.index(("b", "c", 2)) if ("b", "c", 2) in names else -1
         on_merge = v.lane_index == merge_lane
+        if env.env_config.continuous_action:  # a plain Vehicle is no ControlledVehicle
+            on_merge = on_merge & ~v.is_controlled
         if v.present is not None:
             on_merge = on_merge & v.present
         merging = jnp.zeros((), dtype)

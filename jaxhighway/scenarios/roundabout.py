@@ -26,7 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxhighway.action_config import ACTION_TYPES, DISCRETE_META_DEFAULTS
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _is_int, _real
+from jaxhighway.controller import speed_to_index
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import (
     CONTINUOUS,
@@ -44,6 +46,7 @@ from jaxhighway.params import (
     idm_defaults,
     mobil_defaults,
     network_env_config,
+    target_speeds,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -142,6 +145,7 @@ class RoundaboutScenario:
     name = "roundabout"
     ids = ("roundabout-v0", "roundabout-v1")
     observation_types = NETWORK_OBSERVATION_TYPES
+    action_types = ACTION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
 
     def default_config(self, env_id: str) -> dict:
@@ -192,7 +196,7 @@ class RoundaboutScenario:
             reward_weights=weights,
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
+            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(cfg["duration"]),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
@@ -284,9 +288,13 @@ class RoundaboutScenario:
         dtype = v.speed.dtype
         on_road = is_on_road(params.lanes, v.position[controlled], v.lane_index[controlled],
                              env.bit_exact)  # fmt: skip
+        speed_index = v.speed_index[controlled]
+        if env.env_config.continuous_action:  # MDPVehicle.speed_to_index_default
+            grid = jnp.asarray(DISCRETE_META_DEFAULTS["target_speeds"], dtype)
+            speed_index = speed_to_index(v.speed[controlled], grid)
         return {
             "collision_reward": v.crashed[controlled].astype(dtype),
-            "high_speed_reward": v.speed_index[controlled].astype(dtype) / SPEED_INDEX_SCALE,
+            "high_speed_reward": speed_index.astype(dtype) / SPEED_INDEX_SCALE,
             "lane_change_reward": ((action_ids == 0) | (action_ids == 2)).astype(dtype),
             "on_road_reward": on_road.astype(dtype),
         }

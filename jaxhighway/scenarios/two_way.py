@@ -26,6 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxhighway.action_config import ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _int
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, RoadNetwork
@@ -37,6 +38,7 @@ from jaxhighway.params import (
     idm_defaults,
     mobil_defaults,
     network_env_config,
+    target_speeds,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
@@ -78,6 +80,7 @@ class TwoWayScenario:
     name = "two-way"
     ids = ("two-way-v0",)
     observation_types = NETWORK_OBSERVATION_TYPES
+    action_types = ACTION_TYPES  # validate() refuses the kinematic ones, as highway-env fails
     MAX_AGENTS = 2
 
     def default_config(self, env_id: str) -> dict:
@@ -89,6 +92,14 @@ class TwoWayScenario:
         return cfg
 
     def validate(self, cfg: dict) -> None:
+        action = cfg["action"].get("action_config", cfg["action"])["type"]
+        if action != "DiscreteMetaAction":
+            raise ValueError(
+                f"action type {action!r} is not available on two-way-v0: its reward reads the "
+                "controlled vehicle's speed_index and target lane, which a plain kinematic "
+                f"Vehicle ({action}) has not (highway-env 1.12.1 raises AttributeError); "
+                "use 'DiscreteMetaAction'"
+            )
         _int(cfg, "controlled_vehicles", 1, self.MAX_AGENTS)
         _int(cfg, "max_episode_steps", 1, 10**6)
 
@@ -105,7 +116,7 @@ class TwoWayScenario:
             reward_weights={name: jnp.asarray(cfg[name], f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(False),
-            target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
+            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=jnp.asarray(np.inf, f),
             idm=idm_defaults(),
             mobil=mobil_defaults(),

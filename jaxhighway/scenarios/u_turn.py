@@ -27,6 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxhighway.action_config import ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _real
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import (
@@ -46,6 +47,7 @@ from jaxhighway.params import (
     idm_defaults,
     mobil_defaults,
     network_env_config,
+    target_speeds,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
@@ -106,6 +108,7 @@ class UTurnScenario:
     name = "u-turn"
     ids = ("u-turn-v0", "u-turn-v1")
     observation_types = NETWORK_OBSERVATION_TYPES
+    action_types = ACTION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
     destinations = (DESTINATION,)
 
@@ -144,7 +147,7 @@ class UTurnScenario:
             reward_weights={name: jnp.asarray(cfg.get(name, 0), f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(action_config(cfg)["target_speeds"], f),
+            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=jnp.asarray(cfg["duration"], f),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
