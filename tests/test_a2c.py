@@ -46,27 +46,31 @@ def test_a2c_update_is_a2cs_loss_gradient_step(tiny_fns):
     with unnormalised n-step (lambda = 1) advantages, over the valid samples."""
     fns, state = tiny_fns
     (after, metrics), (_, traj) = jax.jit(lambda s: (fns.update_step(s), fns.rollout(s)))(state)
-    adv, targets = ippo.compute_gae(traj.value, traj.next_value, traj.reward, traj.terminated,
-                                    traj.cut, TINY.gamma, TINY.gae_lambda)  # fmt: skip
-    network = fns.network
-    mask = traj.valid.astype(jnp.float32)
-    count = jnp.maximum(mask.sum(), 1.0)
 
-    def a2c_loss(params):
-        pi, value = network.apply(params, traj.obs)
-        mean = lambda x: jnp.sum(x * mask) / count  # noqa: E731
-        policy = -mean(adv * pi.log_prob(traj.action))
-        return (
-            policy
-            + TINY.vf_coef * 0.5 * mean(jnp.square(value - targets))
-            - (TINY.ent_coef * mean(pi.entropy()))
-        )
+    @jax.jit  # one compilation, not one per eager op
+    def expected_params(params, traj):
+        adv, targets = ippo.compute_gae(traj.value, traj.next_value, traj.reward,
+                                        traj.terminated, traj.cut, TINY.gamma,
+                                        TINY.gae_lambda)  # fmt: skip
+        mask = traj.valid.astype(jnp.float32)
+        count = jnp.maximum(mask.sum(), 1.0)
 
-    params = state.train_state.params
-    grads = jax.grad(a2c_loss)(params)
-    tx = ippo.optimizer(TINY, TINY.lr)
-    updates, _ = tx.update(grads, tx.init(params), params)
-    expected = optax.apply_updates(params, updates)
+        def a2c_loss(params):
+            pi, value = fns.network.apply(params, traj.obs)
+            mean = lambda x: jnp.sum(x * mask) / count  # noqa: E731
+            policy = -mean(adv * pi.log_prob(traj.action))
+            return (
+                policy
+                + TINY.vf_coef * 0.5 * mean(jnp.square(value - targets))
+                - (TINY.ent_coef * mean(pi.entropy()))
+            )
+
+        grads = jax.grad(a2c_loss)(params)
+        tx = ippo.optimizer(TINY, TINY.lr)
+        updates, _ = tx.update(grads, tx.init(params), params)
+        return optax.apply_updates(params, updates)
+
+    expected = expected_params(state.train_state.params, traj)
     chex.assert_trees_all_close(after.train_state.params, expected, rtol=2e-5, atol=1e-7)
     # The ratio is exactly 1 at the only gradient step: nothing is clipped.
     assert float(metrics["approx_kl"]) == 0.0 and float(metrics["clip_frac"]) == 0.0

@@ -258,7 +258,7 @@ FRAME_CONFIGS = {
 }
 
 
-@pytest.mark.parametrize("env_id", list(FRAME_CONFIGS))
+@pytest.mark.parametrize("env_id", H.slow_except(list(FRAME_CONFIGS), {0}))
 def test_one_frame_from_random_states(env_id):
     """One integration frame (meta-action, road.act, kinematics, collisions with impacts
     and crashes) from random, crowded states, through the stable `env.step_env`."""

@@ -236,6 +236,7 @@ def test_nature_cnn_trains_on_grayscale_frames_kept_uint8():
         dqn.make_train_fns(dataclasses.replace(config, buffer_size=1_000_000))
 
 
+@pytest.mark.slow  # the default suite's time budget: the grayscale CNN test runs
 def test_cnn_q_network_trains_on_occupancy_grids():
     """network='cnn' on OccupancyGrid (features, x, y): convolutions over the grid, the
     whole loop in jit; an observation without three axes is refused before compiling."""

@@ -75,8 +75,8 @@ def test_reset_from_highway_seed_is_highway_envs_reset(x64, env_id):
     """Absent slots included, and the dense configs do leave some out (bit for bit in
     bit-exact mode: `python -m parity.reset_equality`)."""
     absent = 0
-    for seed in range(2):
-        for config in ({}, DENSE[env_id]):
+    for seed in range(2):  # the default configs: python -m parity.reset_equality --env-ids
+        for config in (DENSE[env_id],):
             hw = _highway_env(env_id, config)
             state = H.seeded_reset_against_highway_env(hw, seed)
             present = np.asarray(state.vehicles.present)

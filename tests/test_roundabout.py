@@ -121,11 +121,21 @@ def test_intentions_point_to_the_route_end(x64):
     np.testing.assert_allclose(np.hypot(obs[present, 3], obs[present, 4]), 1, atol=1e-6)
 
 
-def test_multi_agent_roundabout_in_users_jit():
-    env, params = jaxhighway.make(
-        "roundabout-v0", jaxhighway.multi_agent_config(4, None, "roundabout-v0")
-    )
+def _multi_agent_roundabout():
+    return jaxhighway.make("roundabout-v0", jaxhighway.multi_agent_config(4, None, "roundabout-v0"))
+
+
+def test_multi_agent_roundabout_spawns_one_agent_per_entry():
+    env, params = _multi_agent_roundabout()
     assert env.num_agents == 4 and env.observation_shape == (4, 5, 5)
+    _, state = env.reset(jax.random.key(1), params)
+    spawn = [(2, 45), (-2, -45), (-45, 2), (45, -2)]  # 125 m down each entry's straight
+    np.testing.assert_allclose(np.asarray(state.vehicles.position[:4]), spawn, atol=1e-5)
+
+
+@pytest.mark.slow  # the default suite's time budget: merge's multi-agent jit test runs
+def test_multi_agent_roundabout_in_users_jit():
+    env, params = _multi_agent_roundabout()
 
     @jax.jit
     def rollout(key):
@@ -145,9 +155,6 @@ def test_multi_agent_roundabout_in_users_jit():
     assert obs.shape == (24, 8, 4, 5, 5) and reward.shape == (24, 8, 4)
     assert np.all(np.isfinite(np.asarray(reward))) and np.all(np.isfinite(np.asarray(obs)))
     assert bool(jnp.any(done)) and int(jnp.max(head)) >= 2  # routes are driven and popped
-    _, state = env.reset(jax.random.key(1), params)
-    spawn = [(2, 45), (-2, -45), (-45, 2), (45, -2)]  # 125 m down each entry's straight
-    np.testing.assert_allclose(np.asarray(state.vehicles.position[:4]), spawn, atol=1e-5)
 
 
 @pytest.mark.parametrize(

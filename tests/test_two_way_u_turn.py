@@ -92,9 +92,22 @@ def test_two_way_truncates_after_15_steps():
 
 
 @pytest.mark.parametrize("env_id", ["two-way-v0", "u-turn-v0"])
-def test_multi_agent_in_users_jit(env_id):
+def test_multi_agent_spawn(env_id):
     env, params = jaxhighway.make(env_id, jaxhighway.multi_agent_config(2, None, env_id))
     assert env.num_agents == 2
+    _, state = env.reset(jax.random.key(1), params)
+    agents = np.asarray(state.vehicles.position[:2])
+    if env_id == "two-way-v0":
+        np.testing.assert_allclose(agents, [(30, 4), (10, 4)])
+    else:
+        np.testing.assert_allclose(agents, [(0, 44), (0, 48)])
+        assert (np.asarray(state.vehicles.route.roads[:2]) >= 0).sum() == 6  # a -> b -> c -> d
+
+
+@pytest.mark.slow  # the default suite's time budget: merge's multi-agent jit test runs
+@pytest.mark.parametrize("env_id", ["two-way-v0", "u-turn-v0"])
+def test_multi_agent_in_users_jit(env_id):
+    env, params = jaxhighway.make(env_id, jaxhighway.multi_agent_config(2, None, env_id))
 
     @jax.jit
     def rollout(key):
@@ -114,13 +127,6 @@ def test_multi_agent_in_users_jit(env_id):
     assert obs.shape == (16, 8, *env.observation_shape) and reward.shape == (16, 8, 2)
     assert np.isfinite(np.asarray(reward)).all() and np.isfinite(np.asarray(obs)).all()
     assert bool(jnp.any(done))
-    _, state = env.reset(jax.random.key(1), params)
-    agents = np.asarray(state.vehicles.position[:2])
-    if env_id == "two-way-v0":
-        np.testing.assert_allclose(agents, [(30, 4), (10, 4)])
-    else:
-        np.testing.assert_allclose(agents, [(0, 44), (0, 48)])
-        assert (np.asarray(state.vehicles.route.roads[:2]) >= 0).sum() == 6  # a -> b -> c -> d
 
 
 @pytest.mark.parametrize(
