@@ -39,7 +39,7 @@ DISCRETE_ACTION_DEFAULTS = {**CONTINUOUS_DEFAULTS, "type": "DiscreteAction", "ac
 MAX_DISCRETE_ACTIONS = 2**16
 
 # The action types of one vehicle (each also inside MultiAgentAction).
-ACTION_TYPES = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
+VEHICLE_ACTION_TYPES = ("DiscreteMetaAction", "ContinuousAction", "DiscreteAction")
 HIGHWAY_ENV_ACTIONS = (
     "DiscreteMetaAction",
     "DiscreteAction",

@@ -29,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhighway.action_config import ACTION_TYPES
+from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaults
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
 from jaxhighway.network_traffic import Obstacles
@@ -103,7 +103,7 @@ class ExitScenario:
     name = "exit"
     ids = ("exit-v0", "exit-v1")
     observation_types = ("ExitObservation", *NETWORK_OBSERVATION_TYPES)
-    action_types = ACTION_TYPES
+    action_types = VEHICLE_ACTION_TYPES
 
     def default_config(self, env_id: str) -> dict:
         cfg = highway_defaults("highway-v0")

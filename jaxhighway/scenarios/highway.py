@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxhighway.action_config import ACTION_TYPES
+from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.behaviors import draw_behaviors
 from jaxhighway.config import highway_defaults, validate_highway
 from jaxhighway.constants import LANE_WIDTH
@@ -122,7 +122,7 @@ class HighwayScenario:
         "Kinematics", "TimeToCollision", "OccupancyGrid", "LidarObservation",
         "GrayscaleObservation",
     )  # fmt: skip
-    action_types = ACTION_TYPES
+    action_types = VEHICLE_ACTION_TYPES
     traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"
     ids = ("highway-v0", "highway-fast-v0")

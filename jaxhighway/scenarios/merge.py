@@ -22,7 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhighway.action_config import ACTION_TYPES
+from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int
 from jaxhighway.network import (
     CONTINUOUS_LINE,
@@ -122,7 +122,7 @@ def make_road() -> tuple[RoadNetwork, list[np.ndarray]]:
 class MergeScenario:
     name = "merge"
     observation_types = NETWORK_OBSERVATION_TYPES
-    action_types = ACTION_TYPES
+    action_types = VEHICLE_ACTION_TYPES
     ids = ("merge-v0", "merge-v1")
     MAX_AGENTS = len(AGENT_SPOTS)
     # No time limit in highway-env; fixed-length rollouts stop here (EnvPool's cap).

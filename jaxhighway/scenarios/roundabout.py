@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhighway.action_config import ACTION_TYPES, DISCRETE_META_DEFAULTS
+from jaxhighway.action_config import DISCRETE_META_DEFAULTS, VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _is_int, _real
 from jaxhighway.controller import speed_to_index
 from jaxhighway.lanes import heading_at
@@ -145,7 +145,7 @@ class RoundaboutScenario:
     name = "roundabout"
     ids = ("roundabout-v0", "roundabout-v1")
     observation_types = NETWORK_OBSERVATION_TYPES
-    action_types = ACTION_TYPES
+    action_types = VEHICLE_ACTION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
 
     def default_config(self, env_id: str) -> dict:

@@ -26,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhighway.action_config import ACTION_TYPES
+from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _int
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, RoadNetwork
@@ -80,7 +80,7 @@ class TwoWayScenario:
     name = "two-way"
     ids = ("two-way-v0",)
     observation_types = NETWORK_OBSERVATION_TYPES
-    action_types = ACTION_TYPES  # validate() refuses the kinematic ones, as highway-env fails
+    action_types = VEHICLE_ACTION_TYPES  # validate() refuses the kinematic ones
     MAX_AGENTS = 2
 
     def default_config(self, env_id: str) -> dict:

@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxhighway.action_config import ACTION_TYPES
+from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _real
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import (
@@ -108,7 +108,7 @@ class UTurnScenario:
     name = "u-turn"
     ids = ("u-turn-v0", "u-turn-v1")
     observation_types = NETWORK_OBSERVATION_TYPES
-    action_types = ACTION_TYPES
+    action_types = VEHICLE_ACTION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
     destinations = (DESTINATION,)
 
