@@ -86,11 +86,6 @@ def _resolve_continuous(inner: dict) -> dict:
         cfg[key] = _bool(cfg, key, where)
     if not (cfg["lateral"] or cfg["longitudinal"]):  # highway-env raises the same
         raise ValueError("Either longitudinal and/or lateral control must be enabled")
-    if cfg["dynamical"]:
-        raise NotImplementedError(
-            "action dynamical=True (highway-env's BicycleVehicle, with tyre friction) is not "
-            "supported yet; dynamical=False drives the kinematic Vehicle"
-        )
     # highway-env takes `range if range else default`: None and () give the default.
     defaults_of = {"acceleration_range": (-5.0, 5.0), "steering_range": (-np.pi / 4, np.pi / 4)}
     for key, default in defaults_of.items():

@@ -28,6 +28,7 @@ import numpy as np
 from jax import Array
 
 from jaxhighway.actions import IDLE_ID, action_ids
+from jaxhighway.bicycle import BicycleState
 from jaxhighway.constants import MAX_SPEED, MIN_SPEED
 from jaxhighway.numerics import elementwise
 from jaxhighway.params import EnvConfig
@@ -51,11 +52,15 @@ def as_kinematic_controlled(vehicles: Vehicles, config: EnvConfig) -> Vehicles:
     route = vehicles.route
     if route is not None:  # empty: the head past the last element
         route = route.replace(head=jnp.where(c, route.roads.shape[-1], route.head))
+    dynamics = None
+    if config.dynamical:  # BicycleVehicles start without slip or yaw
+        dynamics = BicycleState.zeros(c.shape[0], vehicles.speed.dtype)
     return vehicles.replace(
         target_lane_index=target,
         target_speed=jnp.where(c, 0.0, vehicles.target_speed),
         speed_index=jnp.where(c, 0, vehicles.speed_index),  # no speed grid either
         route=route,
+        dynamics=dynamics,
     )
 
 

@@ -12,6 +12,7 @@ from jax import Array
 from jax._src import core as jax_core
 
 from jaxhighway.actions import action_ids, apply_meta_action, check_action
+from jaxhighway.bicycle import step_bicycles
 from jaxhighway.collisions import handle_collisions, handle_listed_collisions, listed_pairs
 from jaxhighway.continuous_actions import (
     as_kinematic_controlled,
@@ -32,7 +33,7 @@ from jaxhighway.observations import observe_kinematics
 from jaxhighway.occupancy_grid import observe_occupancy_grid
 from jaxhighway.params import EnvConfig, EnvParams
 from jaxhighway.rewards import combine_rewards, reward_components
-from jaxhighway.road import local_coordinates
+from jaxhighway.road import closest_lane_index, local_coordinates
 from jaxhighway.scenarios.highway import spawn_vehicles
 from jaxhighway.time_to_collision import observe_ttc
 from jaxhighway.types import EnvState, Vehicles
@@ -142,8 +143,9 @@ class Env:
 
     def _command(self, action, dtype, device_checks: bool):
         """The kinematic Vehicles' command of one env step (ContinuousAction,
-        DiscreteAction): (acceleration [m/s2], tan steering, min speed, max speed [m/s]),
-        (num_agents,) each, held over the step's frames (`continuous_actions`)."""
+        DiscreteAction): (acceleration [m/s2], tan steering, min speed, max speed [m/s],
+        steering [rad]), (num_agents,) each, held over the step's frames
+        (`continuous_actions`; the angle itself for BicycleVehicles)."""
         c = self.env_config
         if c.action_type == "DiscreteAction":
             action = self._action_ids(action, device_checks)
@@ -151,7 +153,7 @@ class Env:
             action = self._continuous_action(action, device_checks)
         acc, steering = commands(action, c, self.num_agents, dtype, self.bit_exact)
         low, high = speed_limits(c, self.num_agents, dtype)
-        return acc, command_tangent(steering, self.bit_exact), low, high
+        return acc, command_tangent(steering, self.bit_exact), low, high, steering
 
     def episode_step_bound(self, params) -> int:
         """Env steps after which an episode has surely ended (host int, for fixed-length
@@ -369,8 +371,14 @@ class HighwayEnv(Env):
                                                            acc, tan_steering)  # fmt: skip
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact,
-                                speed_limits=limits)  # fmt: skip
+            stepped = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact,
+                                      speed_limits=limits)  # fmt: skip
+            if c.dynamical:
+                stepped = step_bicycles(v, stepped, controlled, command[4], command_acc, dt,
+                                        exact)  # fmt: skip
+                stepped = stepped.replace(lane_index=closest_lane_index(
+                    stepped.position, stepped.heading, c.lanes_count, exact))  # fmt: skip
+            v = stepped
             direction = heading_direction(v.heading, exact)
             order = resort(v.position[:, 0], order)
             if self.listed_collision_pairs is not None:

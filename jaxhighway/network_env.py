@@ -12,6 +12,7 @@ import numpy as np
 from flax import struct
 from jax import Array
 
+from jaxhighway.bicycle import step_bicycles
 from jaxhighway.collisions import handle_all_pairs
 from jaxhighway.constants import DIAGONAL, LENGTH, OBSTACLE_SIZE, PERCEPTION_DISTANCE
 from jaxhighway.continuous_actions import (
@@ -376,8 +377,12 @@ class NetworkEnv(Env):
                                                            acc, tan_steering)  # fmt: skip
             # road.step(dt): IDM timers, kinematics and lanes, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
-            v = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact,
-                                closest_lane=False, speed_limits=limits)  # fmt: skip
+            stepped = step_kinematics(v, tan_steering, acc, dt, 0, direction, exact,
+                                      closest_lane=False, speed_limits=limits)  # fmt: skip
+            if c.dynamical:
+                stepped = step_bicycles(v, stepped, controlled, command[4], command_acc, dt,
+                                        exact)  # fmt: skip
+            v = stepped
             s, r = on_every_lane(lanes, v.position, exact)
             v = v.replace(lane_index=closest_lane_from(lanes, s, r, v.heading, exact))
             direction = heading_direction(v.heading, exact)

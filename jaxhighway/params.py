@@ -104,6 +104,8 @@ class EnvConfig:
             (Vehicle.MIN_SPEED, MAX_SPEED).
         action_clip: actions are clipped to [-1, 1] first.
         actions_per_axis: DiscreteAction's grid size per axis.
+        dynamical: the kinematic controlled vehicles are BicycleVehicles
+            (`jaxhighway.bicycle`).
     """
 
     env_id: str
@@ -144,6 +146,7 @@ class EnvConfig:
     speed_range: tuple[float, float] | None = None
     action_clip: bool = True
     actions_per_axis: int = 3
+    dynamical: bool = False
 
     @property
     def single_observation_shape(self) -> tuple[int, ...]:
@@ -479,6 +482,7 @@ def interface_fields(cfg: dict) -> dict:
             "speed_range": None if speed_range is None else tuple(speed_range),
             "action_clip": bool(act["clip"]),
             "actions_per_axis": int(act.get("actions_per_axis", 3)),
+            "dynamical": bool(act["dynamical"]),
         }
     return dict(
         obs_type=obs_type,

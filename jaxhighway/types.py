@@ -41,6 +41,8 @@ class Vehicles:
             nor drawn.
         behavior: each vehicle's traffic model (`jaxhighway.behaviors.Behavior`), or
             None where all traffic is IDMVehicle with the params' constants.
+        dynamics: the BicycleVehicles' lateral speed and yaw rate
+            (`jaxhighway.bicycle.BicycleState`, ContinuousAction's `dynamical`), or None.
     """
 
     position: Array
@@ -60,6 +62,7 @@ class Vehicles:
     route: Any = None
     present: Array | None = None
     behavior: Any = None
+    dynamics: Any = None
 
     @property
     def direction(self) -> Array:

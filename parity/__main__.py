@@ -60,6 +60,7 @@ ALIGNED_GRID = {
     "align_to_vehicle_axes": True,
     "as_image": True,
 }
+DYNAMICAL = {"type": "ContinuousAction", "dynamical": True}
 # 5 x 5 actions over [-5, 5] m/s2 x [-pi/4, pi/4] rad (the default ranges).
 DISCRETE_ACTION = {"type": "DiscreteAction", "actions_per_axis": 5}
 EQUAL_MIXTURE = {"IDMVehicle": 1, "LinearVehicle": 1, "AggressiveVehicle": 1, "DefensiveVehicle": 1}
@@ -202,6 +203,13 @@ SUITE = {
             "action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction"}},
         },
     ),  # fmt: skip
+    # dynamical=True: BicycleVehicles (tyre friction, RK4).
+    "highway-dynamical": ("highway-v0", {"action": DYNAMICAL}),
+    "multi-agent-dynamical": (
+        "highway-v0",
+        {**MULTI_AGENT, "action": {"type": "MultiAgentAction", "action_config": DYNAMICAL}},
+    ),
+    "exit-dynamical": ("exit-v0", {"action": DYNAMICAL}),
     # Road networks (highway-env has no multi-agent merge: single agent only).
     "merge-v0": ("merge-v0", {}),
     "merge-v1": ("merge-v1", {}),

@@ -8,6 +8,7 @@ import numpy as np
 
 import jaxhighway
 from jaxhighway.behaviors import IDM, Behavior, class_id, stack_rows
+from jaxhighway.bicycle import BicycleState
 from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams
 from jaxhighway.routes import Route, route_from_lists
@@ -107,6 +108,7 @@ def vehicles_from_highway_env(
         is_controlled=arr([id(v) in controlled for v in rows], bool),
         route=_routes(hw_env, route_length),
         behavior=behaviors_from_highway_env(hw_env) if mixed else None,
+        dynamics=_bicycle_states(rows, f),
     )
     if num_slots is None:
         return vehicles
@@ -138,6 +140,19 @@ def behaviors_from_highway_env(hw_env: Any) -> Behavior:
             lane_change_min_acc_gain=float(getattr(v, "LANE_CHANGE_MIN_ACC_GAIN", 0.2)),
         ))  # fmt: skip
     return stack_rows(rows)
+
+
+def _bicycle_states(rows: list, dtype) -> BicycleState | None:
+    """The BicycleVehicles' lateral speed and yaw rate (0 for other vehicles), or None
+    where the road has none."""
+    from highway_env.vehicle.dynamics import BicycleVehicle
+
+    if not any(isinstance(v, BicycleVehicle) for v in rows):
+        return None
+    return BicycleState(
+        lateral_speed=jnp.asarray([float(getattr(v, "lateral_speed", 0.0)) for v in rows], dtype),
+        yaw_rate=jnp.asarray([float(getattr(v, "yaw_rate", 0.0)) for v in rows], dtype),
+    )
 
 
 def _routes(hw_env: Any, length: int | None) -> Route | None:

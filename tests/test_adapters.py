@@ -182,7 +182,7 @@ def test_pettingzoo_crashed_agent_is_removed():
 # =========================================================================== highway-env config
 NON_DEFAULT = {
     "observation": {"type": "KinematicsGoal"},  # parking's goal observation: not yet
-    "action": {"type": "ContinuousAction", "dynamical": True},  # BicycleVehicle: not yet
+    "action": {"type": "ContinuousAction", "dynamical": True},  # BicycleVehicle
     "simulation_frequency": 10,
     "policy_frequency": 2,
     "other_vehicles_type": "highway_env.vehicle.behavior.AggressiveVehicle",
@@ -216,7 +216,6 @@ NON_DEFAULT = {
 # `env.config`; only jaxhighway.render and the Gymnasium env's render() read them).
 REFUSED = {
     "observation": "KinematicsGoal",
-    "action": "dynamical",
     "manual_control": "manual_control",
 }
 
@@ -248,7 +247,12 @@ def test_every_highway_env_key_is_honoured_or_refused(key):
             jaxhighway.make("highway-v0", {key: value})
         return
     env, params = jaxhighway.make("highway-v0", {key: value})
-    assert env.config[key] == value
+    if isinstance(value, dict):  # a type's options, resolved with their defaults
+        assert {k: env.config[key][k] for k in value} == value
+    else:
+        assert env.config[key] == value
+    if key == "action":
+        assert env.env_config.dynamical
     if key == "other_vehicles_type":  # a traffic model (jaxhighway.behaviors)
         assert env.env_config.mixed_traffic
     if hasattr(params, key):  # dynamic parameter

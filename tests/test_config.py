@@ -117,11 +117,7 @@ def test_unknown_features_name_the_allowed_ones():
 @pytest.mark.parametrize("config,fragments", [
     ({"observation": {"type": "OccupancyGrid", "absolute": True}}, ["OccupancyGrid", "absolute"]),
     ({"observation": {"type": "KinematicsGoal"}}, ["KinematicsGoal", "Kinematics"]),
-    ({"action": {"type": "ContinuousAction", "dynamical": True}}, ["dynamical", "BicycleVehicle"]),
-    ({"action": {"type": "MultiAgentAction", "action_config": {"type": "ContinuousAction",
-                                                               "dynamical": True}}},
-     ["BicycleVehicle"]),
-], ids=["occupancy", "kinematics_goal", "dynamical", "multi_dynamical"])  # fmt: skip
+], ids=["occupancy", "kinematics_goal"])  # fmt: skip
 def test_unsupported_features_and_types(config, fragments):
     _raises(NotImplementedError, config, *fragments)
 

@@ -153,8 +153,6 @@ def test_unchecked_env_treats_non_finite_actions_as_zero():
 @pytest.mark.parametrize(
     ("env_id", "action", "error", "match"),
     [
-        ("highway-v0", {"type": "ContinuousAction", "dynamical": True}, NotImplementedError,
-         "BicycleVehicle"),
         ("highway-v0", {"type": "ContinuousAction", "lateral": False, "longitudinal": False},
          ValueError, "longitudinal and/or lateral"),
         ("highway-v0", {"type": "ContinuousAction", "acceleration_range": [2, 2]}, ValueError,
@@ -208,6 +206,50 @@ def test_kinematic_ego_on_a_road_network_has_no_route_or_target():
     # Full throttle on the ego only: its speed rose, its target is still none.
     assert float(state.vehicles.speed[0]) > float(v.speed[0])
     assert int(state.vehicles.target_lane_index[0]) == -1 and np.isfinite(float(reward))
+
+
+# dynamical=True: BicycleVehicles (tyre friction, RK4); the crash of exit-v0 seed 1 at
+# step 0 keeps a pending impact that BicycleVehicle.step never applies.
+DYNAMICAL = {"action": {"type": "ContinuousAction", "dynamical": True}}
+DYNAMICAL_LOCKSTEP = slow_except([
+    ("highway-v0", DYNAMICAL, 0),
+    ("exit-v0", DYNAMICAL, 1),
+    ("highway-v0", {**MULTI_CONTINUOUS, "action": {"type": "MultiAgentAction", "action_config":
+                    DYNAMICAL["action"]}}, 2),
+], {0, 1})  # fmt: skip
+
+
+@pytest.mark.usefixtures("x64")
+@pytest.mark.parity
+@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP)
+def test_bicycle_vehicle_lockstep_parity(env_id, config, seed):
+    r = run_episode(env_id, config, seed, "random", until_truncated=True)
+    assert r.steps >= 18 and r.first_divergence is None, r.mismatches
+    assert r.first_over_tolerance is None, r.mismatches
+
+
+def test_bicycle_derivative_and_rk4_are_highway_envs(x64):
+    """`bicycle.rk4` on random states (low-speed branch, wide slip) against
+    BicycleVehicle.derivative_func and dynamics.rk4 themselves."""
+    from highway_env.road.road import Road, RoadNetwork
+    from highway_env.vehicle.dynamics import BicycleVehicle, rk4
+
+    from jaxhighway import bicycle
+
+    rng = np.random.default_rng(0)
+    road = Road(RoadNetwork.straight_road_network(1))
+    for _ in range(40):
+        speed, lateral, yaw = rng.uniform(-3, 30), rng.uniform(-3, 3), rng.uniform(-6, 6)
+        heading, steering, acc = rng.uniform(-4, 4), rng.uniform(-1.5, 1.5), rng.uniform(-5, 5)
+        v = BicycleVehicle(road, [rng.uniform(0, 100), rng.uniform(-4, 8)], heading, speed)
+        v.lateral_speed, v.yaw_rate = lateral, yaw
+        v.action = {"steering": steering, "acceleration": acc}
+        want = rk4(v.derivative_func, v.state, dt=1 / 15)[:, 0]
+        state = tuple(jnp.asarray(x) for x in v.state[:, 0])
+        got = bicycle.rk4(state, jnp.asarray(steering), jnp.asarray(acc), 1 / 15)
+        np.testing.assert_allclose(np.asarray(got), want, rtol=1e-12, atol=1e-12)
+        exact = bicycle._rk4_numpy(1 / 15, *v.state[:, 0], steering, acc)
+        np.testing.assert_array_equal(exact, want)
 
 
 def test_time_to_collision_needs_mdp_vehicles():
