@@ -20,7 +20,7 @@ from flax import struct
 from jax import Array
 
 from jaxhighway.constants import LENGTH, WIDTH
-from jaxhighway.numerics import elementwise
+from jaxhighway.numerics import numpy_on_host
 from jaxhighway.types import Vehicles
 
 MASS = 1.0  # [kg]
@@ -150,12 +150,10 @@ def step_bicycles(before: Vehicles, after: Vehicles, slots, steering: Array,
             yaw_rate, steering, acceleration.astype(b.speed.dtype))  # fmt: skip
     position, heading, speed, lateral_speed, yaw_rate, steering, acceleration = args
     state = (position[:, 0], position[:, 1], heading, speed, lateral_speed, yaw_rate)
-    if exact:  # one host round trip per component (each an elementwise NumPy formula)
-        x, y, heading, speed, lateral_speed, yaw_rate = (
-            elementwise(lambda xp, *a, k=k: _rk4_numpy(dt, *a)[..., k], *state, steering,
-                        acceleration, exact=True)
-            for k in range(6)
-        )  # fmt: skip
+    if exact:  # one host round trip: the six new components (..., 6)
+        new = numpy_on_host(lambda *a: _rk4_numpy(dt, *a), *state, steering,
+                                 acceleration, out_suffix=(6,))  # fmt: skip
+        x, y, heading, speed, lateral_speed, yaw_rate = (new[..., k] for k in range(6))
     else:
         x, y, heading, speed, lateral_speed, yaw_rate = rk4(state, steering, acceleration, dt)
     return after.replace(

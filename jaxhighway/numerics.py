@@ -32,9 +32,11 @@ BIT_EXACT_XLA_FLAG = "--xla_cpu_max_isa=AVX"
 _SPLITTER = 134217729.0
 
 
-def _numpy_elementwise(np_fn, *args: Array) -> Array:
+def numpy_on_host(np_fn, *args: Array, out_suffix: tuple[int, ...] = ()) -> Array:
+    """`np_fn(*args)` on the host, args broadcast to one shape S; the result has shape
+    (*S, *out_suffix)."""
     args = jnp.broadcast_arrays(*[jnp.asarray(a) for a in args])
-    shape, dtype = args[0].shape, args[0].dtype
+    shape, dtype = (*args[0].shape, *out_suffix), args[0].dtype
     if dtype != jnp.float64:
         return jax.pure_callback(
             lambda *xs: np.asarray(np_fn(*xs), dtype),
@@ -68,7 +70,7 @@ def elementwise(fn, *args: Array, exact: bool = False) -> Array:
     and rounds exactly as highway-env's NumPy expression).
     """
     if exact:
-        return _numpy_elementwise(lambda *xs: fn(np, *xs), *args)
+        return numpy_on_host(lambda *xs: fn(np, *xs), *args)
     return fn(jnp, *args)
 
 
@@ -93,7 +95,7 @@ def scalar_square(x: Array, exact: bool = False) -> Array:
     library's pow, which is not correctly rounded (it differs from x * x in the last bit
     for ~0.06% of speeds), where `np.power` on arrays computes x * x."""
     if exact:
-        return _numpy_elementwise(np.frompyfunc(lambda a: math.pow(a, 2.0), 1, 1), x)
+        return numpy_on_host(np.frompyfunc(lambda a: math.pow(a, 2.0), 1, 1), x)
     return x * x
 
 
