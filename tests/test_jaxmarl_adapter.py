@@ -240,6 +240,7 @@ def test_ippo_ff_loop_of_jaxmarl_runs_in_jit(env):
 
 
 @needs_jaxmarl
+@pytest.mark.slow  # the default suite's time budget: the IPPO loop of JaxMARL runs
 def test_mappo_rollout_with_world_state_wrapper(env):
     from jaxmarl.wrappers.baselines import JaxMARLWrapper, LogWrapper
 

@@ -67,7 +67,11 @@ def highway_env_resets(name):
     return rs.highway_env_resets(env_id, config, RESET_SEEDS, log=lambda _: None)[0]
 
 
-@pytest.mark.parametrize("name", ["highway-v0", "multi-agent", "3-lanes-dense"])
+@pytest.mark.parametrize("name", [
+    "highway-v0",
+    pytest.param("multi-agent", marks=pytest.mark.slow),  # the default suite's budget
+    pytest.param("3-lanes-dense", marks=pytest.mark.slow),
+])  # fmt: skip
 def test_jax_random_reset_matches_highway_env_resets(name):
     """Gaps, speeds, DELTA, timers, lanes, ego x and headway: two-sample KS / chi-square of
     float32 `jax.random` resets against real highway-env resets (highway-fast-v0 in float64:
