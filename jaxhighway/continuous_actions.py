@@ -50,8 +50,11 @@ def as_kinematic_controlled(vehicles: Vehicles, config: EnvConfig) -> Vehicles:
     c = vehicles.is_controlled
     target = jnp.where(c, NO_TARGET_LANE, vehicles.target_lane_index).astype(jnp.int32)
     route = vehicles.route
-    if route is not None:  # empty: the head past the last element
-        route = route.replace(head=jnp.where(c, route.roads.shape[-1], route.head))
+    if route is not None:  # empty, as a vehicle without a route reads (no road, head 0)
+        none = c[:, None]
+        route = route.replace(roads=jnp.where(none, -1, route.roads),
+                              lane_ids=jnp.where(none, -1, route.lane_ids),
+                              head=jnp.where(c, 0, route.head))  # fmt: skip
     dynamics = None
     if config.dynamical:  # BicycleVehicles start without slip or yaw
         dynamics = BicycleState.zeros(c.shape[0], vehicles.speed.dtype)

@@ -59,8 +59,11 @@ def test_reset_from_highway_seed_is_highway_envs_reset(x64):
     from parity import from_highway_env
 
     for seed in range(1):  # more seeds: python -m parity.reset_equality
-        # the default config: python -m parity.reset_equality
-        for config in ({"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},):
+        # the default config: python -m parity.reset_equality; a BicycleVehicle ego has
+        # no route (and its lateral speed and yaw rate)
+        for config in ({"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},
+                       {"vehicles_count": 7, "action": {"type": "ContinuousAction",
+                                                        "dynamical": True}}):  # fmt: skip
             hw = _highway_env(config=config)
             obs_hw, _ = hw.reset(seed=seed)
             env, params, want = from_highway_env(hw)
