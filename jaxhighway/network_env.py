@@ -267,9 +267,9 @@ class NetworkEnv(Env):
         )  # fmt: skip
 
     def _vehicle_table(self, v: Vehicles, lanes: LaneTable, intentions: bool):
-        """Every `Vehicle.to_dict()` feature of every vehicle, absolute, (N,) each, and
-        the local coordinates (s, r) of each on its lane; `intentions`: the destination
-        direction in cos_d, sin_d (else 0).
+        """(every `Vehicle.to_dict()` feature of every vehicle, absolute, (N,) each; the
+        rows of their lanes; their longitudinal coordinates on them [m]); `intentions`:
+        the destination direction in cos_d, sin_d (else 0).
 
         Source: highway_env/vehicle/kinematics.py::Vehicle.to_dict
         """
