@@ -175,6 +175,25 @@ ENV_CASES: dict[str, dict[str, Any]] = {
         highway_env_steps=100,
         steps={1: 1000, 64: 64, 1024: 4, 4096: 1},
     ),
+    # Observation and action types on road networks (no EnvPool peer offers them).
+    "roundabout-v0-occupancy": _case(
+        "roundabout-v0",
+        label="roundabout-v0, OccupancyGrid observation",
+        config={"observation": {"type": "OccupancyGrid"}},
+        **MERGE_TUNING,
+    ),
+    "exit-v0-continuous": _case(
+        "exit-v0",
+        label="exit-v0, ContinuousAction",
+        config={"action": {"type": "ContinuousAction"}},
+        **MERGE_TUNING,
+    ),
+    "exit-v0-dynamical": _case(
+        "exit-v0",
+        label="exit-v0, ContinuousAction dynamical (BicycleVehicle)",
+        config={"action": {"type": "ContinuousAction", "dynamical": True}},
+        **MERGE_TUNING,
+    ),
     # The behaviour-row path (jaxhighway.behaviors) that any class but IDMVehicle takes.
     "highway-fast-v0-linear": _case(
         "highway-fast-v0",
@@ -254,7 +273,10 @@ def build_rollout(env, num_envs: int, num_steps: int, chunk_envs: int = 0):
         def body(carry, _):
             key, state, _, stats = carry
             key, key_action, key_step = jax.random.split(key, 3)
-            actions = jax.random.randint(key_action, action_shape, 0, env.num_actions)
+            if env.env_config.action_type == "ContinuousAction":  # uniform in [-1, 1]
+                actions = jax.random.uniform(key_action, action_shape, minval=-1, maxval=1)
+            else:
+                actions = jax.random.randint(key_action, action_shape, 0, env.num_actions)
             obs, state, reward, _, _, info = step(
                 jax.random.split(key_step, num_envs), state, actions, params
             )
