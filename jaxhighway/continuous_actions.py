@@ -222,7 +222,8 @@ def commanded(v: Vehicles, controlled, command, command_acc, acc: Array, tan_ste
     Args:
         v: the vehicles before the frame's kinematics.
         controlled: (num_agents,) slots.
-        command: (acceleration, tan steering, min speed, max speed), (num_agents,) each.
+        command: `Env._command`'s (acceleration, tan steering, min speed, max speed,
+            steering), (num_agents,) each.
         command_acc: (num_agents,) the acceleration command stored by the last frame.
         acc, tan_steering: (num_vehicles,) every vehicle's decisions.
     """

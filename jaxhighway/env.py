@@ -371,8 +371,10 @@ class HighwayEnv(Env):
                                                            acc, tan_steering)  # fmt: skip
             # 3. road.step(dt): IDM timers, kinematics, then collisions.
             v = v.replace(timer=jnp.where(v.is_controlled, v.timer, v.timer + dt))
+            # BicycleVehicles step after the kinematic step: the lanes once, after both.
+            lanes_here = False if c.dynamical else None
             stepped = step_kinematics(v, tan_steering, acc, dt, c.lanes_count, direction, exact,
-                                      speed_limits=limits)  # fmt: skip
+                                      closest_lane=lanes_here, speed_limits=limits)  # fmt: skip
             if c.dynamical:
                 stepped = step_bicycles(v, stepped, controlled, command[4], command_acc, dt,
                                         exact)  # fmt: skip
