@@ -113,12 +113,15 @@ class Env:
             return (*agents, c.action_size)
         return agents
 
-    def _check_action(self, action) -> None:
-        """Raise ValueError on a bad action (host-side, concrete values)."""
+    def _checked_action(self, action) -> np.ndarray:
+        """`action` as one dtype and shape per env (host-side, concrete values), so that
+        ints, NumPy ints, integral floats and bools compile one step; ValueError if bad."""
         if self.env_config.action_type == "ContinuousAction":
             check_continuous_action(action, self.env_config, self.num_agents)
-        else:
-            check_action(action, self.env_config, self.num_agents)
+            return np.asarray(action, float_dtype())
+        check_action(action, self.env_config, self.num_agents)
+        ids = np.asarray(action).astype(np.int32)
+        return ids.reshape(()) if self.num_agents == 1 else ids
 
     def _continuous_action(self, action: Array, device_checks: bool) -> Array:
         """ContinuousAction's action as an array (shape checked statically); with
@@ -192,7 +195,7 @@ class Env:
         if not _top_level():
             return self._traced_step(key, state, action, params)
         if self.checked:
-            self._check_action(action)
+            action = self._checked_action(action)
         return self._step(key, state, action, params)
 
     def step_auto_reset(

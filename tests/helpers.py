@@ -36,6 +36,10 @@ def slow_except(cases: list, keep: set[int]) -> list:
             for i, c in enumerate(cases)]  # fmt: skip
 
 
+# Lock-step episodes in the default suite stop after this many steps (highway-env's own
+# 50-vehicle highway-v0 costs ~0.5 s a step); whole episodes: `-m slow`, `python -m parity`.
+QUICK_STEPS = 12
+
 # The multi-agent configuration of the issue (highway-env needs tuple actions for it).
 MULTI_AGENT = jaxhighway.multi_agent_config(3, 10)
 # The PPO tests' tiny setup (IPPO, MAPPO): 2 updates of 2 envs x 8 steps; 3-step episodes,

@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import slow_except
+from helpers import QUICK_STEPS, slow_except
 
 import jaxhighway
 import jaxhighway.adapters  # noqa: F401  (registers the Gymnasium ids)
@@ -74,8 +74,8 @@ LOCKSTEP = [
 ]  # fmt: skip
 
 
-def _lockstep(config, policy, seed):
-    r = run_episode("highway-v0", config, seed, policy)
+def _lockstep(config, policy, seed, max_steps=None):
+    r = run_episode("highway-v0", config, seed, policy, max_steps=max_steps)
     assert r.first_divergence is None, (seed, r.mismatches)
     assert r.first_over_tolerance is None, (seed, r.mismatches)
 
@@ -84,7 +84,8 @@ def _lockstep(config, policy, seed):
 @pytest.mark.parity
 @pytest.mark.parametrize(("config", "policy"), slow_except(LOCKSTEP, {1, 2, 3}))
 def test_lockstep_parity_with_highway_env(config, policy):
-    _lockstep(config, policy, 0)
+    # whole episodes: the -m slow test below and python -m parity
+    _lockstep(config, policy, 0, max_steps=QUICK_STEPS)
 
 
 @pytest.mark.usefixtures("x64")
@@ -211,21 +212,33 @@ def test_kinematic_ego_on_a_road_network_has_no_route_or_target():
 # dynamical=True: BicycleVehicles (tyre friction, RK4); the crash of exit-v0 seed 1 at
 # step 0 keeps a pending impact that BicycleVehicle.step never applies.
 DYNAMICAL = {"action": {"type": "ContinuousAction", "dynamical": True}}
-DYNAMICAL_LOCKSTEP = slow_except([
+DYNAMICAL_LOCKSTEP = [
     ("highway-v0", DYNAMICAL, 0),
     ("exit-v0", DYNAMICAL, 1),
     ("highway-v0", {**MULTI_CONTINUOUS, "action": {"type": "MultiAgentAction", "action_config":
                     DYNAMICAL["action"]}}, 2),
-], {0, 1})  # fmt: skip
+]  # fmt: skip
+
+
+def _bicycle_lockstep(env_id, config, seed, max_steps):
+    r = run_episode(env_id, config, seed, "random", until_truncated=True, max_steps=max_steps)
+    assert r.steps >= min(max_steps or 18, 18) and r.first_divergence is None, r.mismatches
+    assert r.first_over_tolerance is None, r.mismatches
 
 
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parity
-@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP)
+@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP[:2])
 def test_bicycle_vehicle_lockstep_parity(env_id, config, seed):
-    r = run_episode(env_id, config, seed, "random", until_truncated=True)
-    assert r.steps >= 18 and r.first_divergence is None, r.mismatches
-    assert r.first_over_tolerance is None, r.mismatches
+    _bicycle_lockstep(env_id, config, seed, QUICK_STEPS)
+
+
+@pytest.mark.usefixtures("x64")
+@pytest.mark.parity
+@pytest.mark.slow
+@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP)
+def test_bicycle_vehicle_lockstep_parity_whole_episodes(env_id, config, seed):
+    _bicycle_lockstep(env_id, config, seed, None)
 
 
 def test_bicycle_derivative_and_rk4_are_highway_envs(x64):

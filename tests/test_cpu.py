@@ -4,6 +4,7 @@ The device count is fixed when XLA's CPU backend starts, so the split runs in a 
 subprocess.
 """
 
+import os
 import subprocess
 import sys
 import textwrap
@@ -60,8 +61,10 @@ def test_split_across_cpu_devices_matches_one_device():
     """With the batch split over 2 host devices (`env.step` inside `shard_map`), every
     env's trajectory (state, observations, rewards over 6 steps with auto-reset) equals
     the one-device run."""
+    # both sides compile with the same (compile-time saving) flag: they must be equal
+    env = {**os.environ, "XLA_FLAGS": "--xla_backend_optimization_level=0"}
     out = subprocess.run(
-        [sys.executable, "-c", SPLIT_CHECK], capture_output=True, text=True, timeout=600
+        [sys.executable, "-c", SPLIT_CHECK], capture_output=True, text=True, timeout=600, env=env
     )
     assert out.returncode == 0, out.stdout + out.stderr
     assert "split ok" in out.stdout

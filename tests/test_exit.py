@@ -55,22 +55,29 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):
         assert r.first_over_tolerance is None, (seed, r.mismatches)
 
 
-def test_reset_from_highway_seed_is_highway_envs_reset(x64):
+@pytest.mark.parametrize(
+    "config",
+    slow_except(
+        [
+            # the default config: python -m parity.reset_equality
+            {"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},
+            # a BicycleVehicle ego has no route (and its lateral speed and yaw rate)
+            {"vehicles_count": 7, "action": {"type": "ContinuousAction", "dynamical": True}},
+        ],
+        {0},
+    ),
+)
+def test_reset_from_highway_seed_is_highway_envs_reset(x64, config):
     from parity import from_highway_env
 
-    for seed in range(1):  # more seeds: python -m parity.reset_equality
-        # the default config: python -m parity.reset_equality; a BicycleVehicle ego has
-        # no route (and its lateral speed and yaw rate)
-        for config in ({"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},
-                       {"vehicles_count": 7, "action": {"type": "ContinuousAction",
-                                                        "dynamical": True}}):  # fmt: skip
-            hw = _highway_env(config=config)
-            obs_hw, _ = hw.reset(seed=seed)
-            env, params, want = from_highway_env(hw)
-            obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
-            for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
-                np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-            np.testing.assert_array_equal(np.asarray(obs), obs_hw)
+    seed = 0  # more seeds: python -m parity.reset_equality
+    hw = _highway_env(config=config)
+    obs_hw, _ = hw.reset(seed=seed)
+    env, params, want = from_highway_env(hw)
+    obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
+    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    np.testing.assert_array_equal(np.asarray(obs), obs_hw)
 
 
 def test_exit_observation_x_is_the_distance_along_the_exit_lane():

@@ -18,17 +18,19 @@ from parity import from_highway_env
 pytestmark = [pytest.mark.usefixtures("x64"), pytest.mark.parity]
 
 CASES = {
-    "highway-v0": ("highway-v0", {}, [0, 1], 10),
+    # one seed per config on highway-env's 50-vehicle highway (~0.5 s a step); more: the
+    # -m slow test below and python -m parity
+    "highway-v0": ("highway-v0", {}, [0], 10),
     "highway-fast-v0": ("highway-fast-v0", {}, [0, 1, 2], 10),
     # A short time limit, so that truncation happens inside the compared window.
     "highway-fast-v0-duration-6": ("highway-fast-v0", {"duration": 6}, [3], 8),
-    "multi-agent-K3": ("highway-v0", H.MULTI_AGENT, [0, 1], 10),
+    "multi-agent-K3": ("highway-v0", H.MULTI_AGENT, [0], 10),
     # Single-agent action and observation with 2 controlled vehicles: highway-env drives,
     # observes and rewards the first; the second keeps its targets.
     "two-controlled-single-action": (
         "highway-v0",
         {"controlled_vehicles": 2, "vehicles_count": 10},
-        [0, 1, 2],
+        [0],
         10,
     ),
 }
