@@ -200,6 +200,14 @@ def test_checked_env_accepts_integer_actions(checked, action):
     assert np.isfinite(np.asarray(out[0])).all()
 
 
+def test_checked_env_compiles_one_step_for_every_integer_action_kind():
+    env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 2}, checked=True)
+    _, state = env.reset(jax.random.key(0), params)
+    for action in (np.asarray([4]), np.int64(2), 3.0, True, 1):
+        env.step(jax.random.key(1), state, action, params)
+    assert env._step._cache_size() == 1
+
+
 def test_bad_values_act_as_idle_under_jit_never_nan():
     env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 3})
     _, state = env.reset(jax.random.key(0), params)
