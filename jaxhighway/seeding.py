@@ -31,8 +31,10 @@ highway_env/vehicle/controller.py::MDPVehicle.__init__/speed_to_index,
 gymnasium/utils/seeding.py::np_random
 """
 
+import functools
 from typing import Any
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import Array
@@ -41,6 +43,7 @@ from jaxhighway.behaviors import IDM, class_id, host_behavior_row, stack_rows
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.continuous_actions import as_kinematic_controlled
 from jaxhighway.env import HighwayEnv
+from jaxhighway.numerics import NUMPY_ROUNDING_OPTIONS
 from jaxhighway.params import EnvParams, near_split
 from jaxhighway.params import target_speeds as config_target_speeds
 from jaxhighway.scenarios.highway import spawn_layout
@@ -207,11 +210,11 @@ def reset_from_highway_seed(
         _, state = reset_from_highway_seed(env.inner, params, seed)
         return env.episode_start(state, params)
     if not isinstance(env, HighwayEnv):  # a road-network scenario replays its own draws
-        vehicles = as_kinematic_controlled(env.scenario.reset_from_seed(env, params, int(seed)),
-                                           env.env_config)  # fmt: skip
+        draws = env.scenario.seed_draws(env, params, int(seed))
+        vehicles = as_kinematic_controlled(_placed(env)(params, *draws), env.env_config)
         f = float_dtype()
         state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
-        return env.observe(state, params), state
+        return _observed(env)(state, params), state
     if env.config.get("randomize_behavior") is False:
         raise ValueError(
             "reset_from_highway_seed replays highway-env's draws, and highway-env's "
@@ -250,8 +253,19 @@ def reset_from_highway_seed(
         time=jnp.zeros((), f),
         steps=jnp.zeros((), jnp.int32),
     )
-    # Eager on purpose: under jit, XLA folds lmap's `(v - x0) * (y1 - y0) / (x1 - x0)` into
-    # one multiply by an inexact constant fused with the add (e.g. 80 * 0.0125 - 1), so an
-    # exact 0.0 such as vy at heading 0 comes out as 5.6e-17 (float64) and the observation
-    # is no longer bit-equal to highway-env's. Eager ops round like NumPy.
-    return env.observe(state), state
+    return _observed(env)(state, params), state
+
+
+# Compiled with LLVM at -O0 (`numerics.NUMPY_ROUNDING_OPTIONS`): XLA contracts no
+# multiply-add then, so every op rounds as its eager op does (the same bits on every id's
+# resets), without eager mode's one compile per op (14-22 s on a road network's first
+# call; 1.4 s compiled). Cached per env (envs hash by config).
+@functools.lru_cache(maxsize=64)
+def _placed(env):
+    return jax.jit(functools.partial(env.scenario.vehicles, env),
+                   compiler_options=NUMPY_ROUNDING_OPTIONS)  # fmt: skip
+
+
+@functools.lru_cache(maxsize=64)
+def _observed(env):
+    return jax.jit(env.observe, compiler_options=NUMPY_ROUNDING_OPTIONS)

@@ -57,15 +57,12 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):
 
 @pytest.mark.parametrize(
     "config",
-    slow_except(
-        [
-            # the default config: python -m parity.reset_equality
-            {"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},
-            # a BicycleVehicle ego has no route (and its lateral speed and yaw rate)
-            {"vehicles_count": 7, "action": {"type": "ContinuousAction", "dynamical": True}},
-        ],
-        {0},
-    ),
+    [
+        # the default config: python -m parity.reset_equality
+        {"lanes_count": 4, "vehicles_count": 7, "controlled_vehicles": 2},
+        # a BicycleVehicle ego has no route (and its lateral speed and yaw rate)
+        {"vehicles_count": 7, "action": {"type": "ContinuousAction", "dynamical": True}},
+    ],
 )
 def test_reset_from_highway_seed_is_highway_envs_reset(x64, config):
     from parity import from_highway_env

@@ -48,6 +48,17 @@ def test_lockstep_observation_is_highway_envs(x64, env_id, config, seed):
     assert r.max_errors["obs"] == 0.0
 
 
+def test_reset_from_highway_seed_observes_highway_envs_grid(x64):
+    """The seeded reset's observation needs the params (the target speeds) on the highway
+    as on the road networks."""
+    import gymnasium as gym
+    import highway_env  # noqa: F401
+    from helpers import seeded_reset_against_highway_env
+
+    for env_id in ("highway-fast-v0", "roundabout-v0"):
+        seeded_reset_against_highway_env(gym.make(env_id, config=TTC), 3)
+
+
 def test_hand_placed_vehicle_marks_its_bins_and_lanes(x64):
     """Ego on lane 1 at 25 m/s (speed index 1), one vehicle 50 m ahead on lane 2 at
     20 m/s: at 25 m/s its centre is reached in 50 / 5 = 10 s (beyond the 10 bins), its

@@ -61,7 +61,7 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seed):
     assert r.truncated_step is not None  # the time limit ended it, in both
 
 
-@pytest.mark.parametrize("env_id", slow_except(["u-turn-v0", "two-way-v0"], {0}))
+@pytest.mark.parametrize("env_id", ["u-turn-v0", "two-way-v0"])
 def test_reset_from_highway_seed_is_highway_envs_reset(x64, env_id):
     for seed in range(3):
         H.seeded_reset_against_highway_env(_highway_env(env_id), seed)

@@ -183,8 +183,8 @@ class ExitScenario:
         _, rest = jax.lax.scan(place, first, (offset[1:], u[1:]))
         return self.vehicles(env, params, lane, jnp.concatenate([first[None], rest]))
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (`uniform(0.9, 1.1)` for each controlled vehicle, then for each traffic
         vehicle its lane's `choice(lanes, p=lanes / sum)` and `uniform(0.9, 1.1)`), and
         the positions accumulated there as highway-env does."""
@@ -202,7 +202,7 @@ class ExitScenario:
         for offset_i, u_i in zip(offset, u, strict=True):
             x = (3 * offset_i if x is None else x) + offset_i * u_i
             s.append(x)
-        return self.vehicles(env, params, lane, jnp.asarray(np.array(s), float_dtype()))
+        return (lane, jnp.asarray(np.array(s), float_dtype()))
 
     def offsets(self, env, params, traffic_lane) -> jax.Array:
         """`create_random`'s offset of every vehicle, controlled first (K + M,) [m]."""

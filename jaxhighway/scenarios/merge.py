@@ -208,10 +208,10 @@ class MergeScenario:
         )
         return self.vehicles(env, params, lane_id, s, speed)
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (lane `integers(2)`, then `uniform(-5, 5)` and `uniform(-1, 1)`, for each
-        traffic vehicle in order), the rest computed eagerly (rounded as NumPy)."""
+        traffic vehicle in order)."""
         rng = np.random.Generator(np.random.PCG64(seed))
         lane, s, speed = [], [], []
         for s0, v0 in TRAFFIC:
@@ -219,8 +219,7 @@ class MergeScenario:
             s.append(s0 + rng.uniform(-5.0, 5.0))
             speed.append(v0 + rng.uniform(-1.0, 1.0))
         f = float_dtype()
-        return self.vehicles(
-            env, params, jnp.asarray(lane), jnp.asarray(np.array(s), f),
+        return (jnp.asarray(lane), jnp.asarray(np.array(s), f),
             jnp.asarray(np.array(speed), f),
         )  # fmt: skip
 

@@ -156,8 +156,8 @@ class MergeGenericScenario(MergeScenario):
         speed = SPEED + jax.random.uniform(key_speed, (m,), f, -SPEED_SPREAD, SPEED_SPREAD)
         return self.vehicles(env, params, pick["lane"], pick["s"], speed, placed)
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (for each traffic vehicle, up to 10 tries of `integers(lanes)` then
         `uniform(0, max_s)`, and `uniform(-2, 2)` for the speed once a try is clear)."""
         rng = np.random.Generator(np.random.PCG64(seed))
@@ -182,8 +182,7 @@ class MergeGenericScenario(MergeScenario):
             else:
                 lane_ids.append(0), s_values.append(0.0), speeds.append(0.0), placed.append(False)
         f = float_dtype()
-        return self.vehicles(
-            env, params, jnp.asarray(lane_ids, jnp.int32), jnp.asarray(np.array(s_values), f),
+        return (jnp.asarray(lane_ids, jnp.int32), jnp.asarray(np.array(s_values), f),
             jnp.asarray(np.array(speeds), f), jnp.asarray(placed, bool),
         )  # fmt: skip
 

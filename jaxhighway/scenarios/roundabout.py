@@ -235,8 +235,8 @@ class RoundaboutScenario:
         delta = jax.random.uniform(key_delta, (m,), f, lo, hi)
         return self.vehicles(env, params, normal[:, 0], normal[:, 1], destination, delta)
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (for each traffic vehicle in order: `normal()` for s, `normal()` for the
         speed, the destination's `choice` unless configured, `uniform` for delta)."""
         rng = np.random.Generator(np.random.PCG64(seed))
@@ -252,8 +252,7 @@ class RoundaboutScenario:
                 destination.append(EXITS.index(str(rng.choice(list(EXITS)))))
             delta.append(rng.uniform(low=lo, high=hi))
         f = float_dtype()
-        return self.vehicles(
-            env, params, jnp.asarray(np.array(s_noise), f), jnp.asarray(np.array(speed_noise), f),
+        return (jnp.asarray(np.array(s_noise), f), jnp.asarray(np.array(speed_noise), f),
             jnp.asarray(destination), jnp.asarray(np.array(delta), f),
         )  # fmt: skip
 

@@ -233,8 +233,8 @@ class RoundaboutGenericScenario(RoundaboutScenario):
         delta = jax.random.uniform(keys[5], (m,), f, lo, hi)
         return self.vehicles(env, params, *pick, speed, destination, delta, placed)
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (for each traffic vehicle, up to 10 tries of `integers(0, 7)`,
         `integers(0, lanes)` and `uniform(5, max(5, length - 5))`; once a try is clear,
         `normal()` for the speed, `integers(0, 4)` for the destination unless configured,
@@ -266,8 +266,7 @@ class RoundaboutGenericScenario(RoundaboutScenario):
                 rows.append((0, 0.0, 0.0, 0, 0.0, False))
         lane_id, s, speed, dest, delta, placed = ([row[c] for row in rows] for c in range(6))
         f = float_dtype()
-        return self.vehicles(
-            env, params, jnp.asarray(lane_id, jnp.int32), jnp.asarray(np.array(s), f),
+        return (jnp.asarray(lane_id, jnp.int32), jnp.asarray(np.array(s), f),
             jnp.asarray(np.array(speed), f), jnp.asarray(dest, jnp.int32),
             jnp.asarray(np.array(delta), f), jnp.asarray(placed, bool),
         )  # fmt: skip

@@ -135,13 +135,13 @@ class TwoWayScenario:
         normal = jax.random.normal(key, (len(TRAFFIC), 2), float_dtype())
         return self.vehicles(env, params, normal[:, 0], normal[:, 1])
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (`normal()` for s, then for the speed, per traffic vehicle in order)."""
         rng = np.random.Generator(np.random.PCG64(seed))
         draws = np.array([[rng.normal(), rng.normal()] for _ in TRAFFIC])
         f = float_dtype()
-        return self.vehicles(env, params, jnp.asarray(draws[:, 0], f), jnp.asarray(draws[:, 1], f))
+        return (jnp.asarray(draws[:, 0], f), jnp.asarray(draws[:, 1], f))
 
     def vehicles(self, env, params, s_noise, speed_noise) -> Vehicles:
         """The vehicles of an episode from the traffic's standard-normal draws for s and

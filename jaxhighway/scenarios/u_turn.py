@@ -168,8 +168,8 @@ class UTurnScenario:
         delta = jax.random.uniform(key_delta, (), f, lo, hi)
         return self.vehicles(env, params, normal[:, 0], normal[:, 1], delta)
 
-    def reset_from_seed(self, env, params, seed: int) -> Vehicles:
-        """The vehicles of highway-env's `reset(seed=seed)`: its NumPy draws replayed on
+    def seed_draws(self, env, params, seed: int) -> tuple:
+        """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (`normal()` for s, then for the speed, per traffic vehicle in order; the
         first vehicle's `uniform` exponent right after its speed)."""
         rng = np.random.Generator(np.random.PCG64(seed))
@@ -181,8 +181,7 @@ class UTurnScenario:
             if i == 0:
                 delta = rng.uniform(low=lo, high=hi)
         f = float_dtype()
-        return self.vehicles(
-            env, params, jnp.asarray(np.array(s_noise), f),
+        return (jnp.asarray(np.array(s_noise), f),
             jnp.asarray(np.array(speed_noise), f), jnp.asarray(delta, f),
         )  # fmt: skip
 
