@@ -100,10 +100,10 @@ def make_hw(env_id: str = "highway-v0", config: dict | None = None, seed: int = 
     return env
 
 
-def seeded_reset_against_highway_env(hw, seed: int, atol: float = 1e-12):
+def seeded_reset_against_highway_env(hw, seed: int, atol: float = 1e-12, obs_atol=1e-7):
     """Reset highway-env env `hw` with `seed`, check `jaxhighway.reset_from_highway_seed`
     against `parity.from_highway_env` of it (every state leaf within `atol`, the
-    observation within 1e-7) and return jaxhighway's state."""
+    observation within `obs_atol`; 0 means bit-equal) and return jaxhighway's state."""
     from parity import from_highway_env
 
     obs_hw, _ = hw.reset(seed=seed)
@@ -111,7 +111,7 @@ def seeded_reset_against_highway_env(hw, seed: int, atol: float = 1e-12):
     obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
     for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=0, atol=atol)
-    np.testing.assert_allclose(np.asarray(obs), obs_hw, rtol=0, atol=1e-7)
+    np.testing.assert_allclose(np.asarray(obs), obs_hw, rtol=0, atol=obs_atol)
     return state
 
 

@@ -5,7 +5,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
-from helpers import slow_except
+from helpers import seeded_reset_against_highway_env, slow_except
 
 import jaxhighway
 from jaxhighway.scenarios.exit import make_road
@@ -65,16 +65,8 @@ def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):
     ],
 )
 def test_reset_from_highway_seed_is_highway_envs_reset(x64, config):
-    from parity import from_highway_env
-
-    seed = 0  # more seeds: python -m parity.reset_equality
-    hw = _highway_env(config=config)
-    obs_hw, _ = hw.reset(seed=seed)
-    env, params, want = from_highway_env(hw)
-    obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
-    for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-    np.testing.assert_array_equal(np.asarray(obs), obs_hw)
+    # more seeds: python -m parity.reset_equality
+    seeded_reset_against_highway_env(_highway_env(config=config), 0, atol=0.0, obs_atol=0.0)
 
 
 def test_exit_observation_x_is_the_distance_along_the_exit_lane():

@@ -1,5 +1,6 @@
 """merge-v0 / merge-v1: lock-step with highway-env, the seeded reset, multi-agent, config."""
 
+import helpers as H
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -25,16 +26,8 @@ def test_reset_from_highway_seed_is_highway_envs_reset(x64):
     import gymnasium as gym
     import highway_env  # noqa: F401
 
-    from parity import from_highway_env
-
     for seed in range(5):
-        hw = gym.make("merge-v0")
-        obs_hw, _ = hw.reset(seed=seed)
-        env, params, want = from_highway_env(hw)
-        obs, state = jaxhighway.reset_from_highway_seed(env, params, seed)
-        for a, b in zip(jax.tree.leaves(state), jax.tree.leaves(want), strict=True):
-            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        np.testing.assert_array_equal(np.asarray(obs), obs_hw)
+        H.seeded_reset_against_highway_env(gym.make("merge-v0"), seed, atol=0.0, obs_atol=0.0)
 
 
 def test_multi_agent_merge_in_users_jit():
