@@ -3,7 +3,9 @@
 Each scenario names its ids with their default configs (`ids`), validates its own keys
 (`validate`) and builds its env (`build`): the highway on the straight-road fast path
 (`HighwayEnv`), the others on the generic road-network env (`NetworkEnv`) with the hooks
-of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `terminated`).
+of highway-env's `AbstractEnv` (`make_road`, `spawn`, `rewards`, `reward`, `terminated`);
+a network scenario's seeded reset is its host-side NumPy draws (`seed_draws`) fed to the
+same `vehicles` placement its sampled reset uses.
 """
 
 from jaxhighway.scenarios.exit import EXIT
