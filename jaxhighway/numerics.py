@@ -27,11 +27,13 @@ import numpy as np
 from jax import Array
 
 BIT_EXACT_XLA_FLAG = "--xla_cpu_max_isa=AVX"
-# `jax.jit(f, compiler_options=NUMPY_ROUNDING_OPTIONS)`: LLVM at -O0 fuses no multiply and
-# add into one FMA (`fma_contraction_off` reads True under it), so each op of `f` rounds
-# as its eager op and NumPy's do, in any process. Slow code, fast to compile: for one-off
-# host work such as `reset_from_highway_seed`, not for stepping.
-NUMPY_ROUNDING_OPTIONS = {"xla_backend_optimization_level": 0}
+# `jax.jit(f, compiler_options=O0_COMPILER_OPTIONS)`: LLVM at -O0. Fast to compile, slow
+# code, and fewer fused multiply-adds: none in scalar code (`fma_contraction_off`'s probe
+# reads True under it), but XLA's vector loops (from ~7 elements) still fuse on FMA CPUs,
+# so it is no rounding guarantee; only bit-exact mode's FMA-free process
+# (BIT_EXACT_XLA_FLAG) fuses nothing. For one-off host work checked against its eager
+# computation (`reset_from_highway_seed`), not for stepping.
+O0_COMPILER_OPTIONS = {"xla_backend_optimization_level": 0}
 
 # Veltkamp's splitter for float64: 2^27 + 1.
 _SPLITTER = 134217729.0

@@ -43,7 +43,7 @@ from jaxhighway.behaviors import IDM, class_id, host_behavior_row, stack_rows
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.continuous_actions import as_kinematic_controlled
 from jaxhighway.env import HighwayEnv
-from jaxhighway.numerics import NUMPY_ROUNDING_OPTIONS
+from jaxhighway.numerics import O0_COMPILER_OPTIONS
 from jaxhighway.params import EnvParams, near_split
 from jaxhighway.params import target_speeds as config_target_speeds
 from jaxhighway.scenarios.highway import spawn_layout
@@ -256,16 +256,18 @@ def reset_from_highway_seed(
     return _observed(env)(state, params), state
 
 
-# Compiled with LLVM at -O0 (`numerics.NUMPY_ROUNDING_OPTIONS`): XLA contracts no
-# multiply-add then, so every op rounds as its eager op does (the same bits on every id's
-# resets), without eager mode's one compile per op (14-22 s on a road network's first
-# call; 1.4 s compiled). Cached per env (envs hash by config).
+# Compiled once at -O0 (`numerics.O0_COMPILER_OPTIONS`) rather than run op by op as eager
+# ops (one compile per op: 14-22 s on a road network's first call; 1.4 s compiled). -O0
+# keeps XLA from fusing multiply-adds in scalar code, not in its vector loops, so this is
+# checked, not guaranteed, to round as the eager replay: the same bits on 8 seeds of 11
+# ids and in `tests/test_seeding.py`; in bit-exact mode's FMA-free process nothing is
+# fused. Cached per env (envs hash by config).
 @functools.lru_cache(maxsize=64)
 def _placed(env):
     return jax.jit(functools.partial(env.scenario.vehicles, env),
-                   compiler_options=NUMPY_ROUNDING_OPTIONS)  # fmt: skip
+                   compiler_options=O0_COMPILER_OPTIONS)  # fmt: skip
 
 
 @functools.lru_cache(maxsize=64)
 def _observed(env):
-    return jax.jit(env.observe, compiler_options=NUMPY_ROUNDING_OPTIONS)
+    return jax.jit(env.observe, compiler_options=O0_COMPILER_OPTIONS)

@@ -45,8 +45,10 @@ CONFIGS = {
     "continuous": ("highway-v0", {"action": {"type": "ContinuousAction"}}),
     "discrete-action-multi-agent": (
         "highway-v0",
-        {**H.MULTI_AGENT, "action": {"type": "MultiAgentAction",
-                                     "action_config": {"type": "DiscreteAction"}}},
+        {
+            **H.MULTI_AGENT,
+            "action": {"type": "MultiAgentAction", "action_config": {"type": "DiscreteAction"}},
+        },
     ),  # fmt: skip
 }
 SEEDS = [*range(14), 123, 2024, 99_999, 2**31 - 1, 2**32 + 7, 2**64 + 12345]
@@ -220,3 +222,30 @@ def test_does_not_import_highway_env(monkeypatch):
     env, params = jaxhighway.make(*CONFIGS[FLOAT32_CONFIG])
     obs, state = jaxhighway.reset_from_highway_seed(env, params, 3)
     assert obs.shape == env.observation_shape
+
+
+@pytest.mark.parametrize(
+    "env_id",
+    H.slow_except(["merge-v0", "roundabout-v0", "exit-v0", "u-turn-v0", "two-way-v0",
+                   "roundabout-generic-v0", "merge-generic-v0"], {6}),
+)  # fmt: skip
+def test_compiled_seeded_reset_is_the_eager_replay(x64, env_id):
+    """The seeded reset's placement and observation, compiled at -O0, give the bits of
+    the same functions run op by op (eager ops fuse no multiply-add)."""
+    from jaxhighway import seeding
+    from jaxhighway.continuous_actions import as_kinematic_controlled
+    from jaxhighway.types import EnvState
+
+    env, params = jaxhighway.make(env_id)
+    for seed in range(3):
+        draws = env.scenario.seed_draws(env, params, seed)
+        eager = env.scenario.vehicles(env, params, *draws)
+        compiled = seeding._placed(env)(params, *draws)
+        for a, b in zip(jax.tree.leaves(compiled), jax.tree.leaves(eager), strict=True):
+            np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        vehicles = as_kinematic_controlled(eager, env.env_config)
+        state = EnvState(vehicles, jnp.zeros((), jnp.float64), jnp.zeros((), jnp.int32))
+        np.testing.assert_array_equal(
+            np.asarray(seeding._observed(env)(state, params)),
+            np.asarray(env.observe(state, params)),
+        )
