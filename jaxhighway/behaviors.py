@@ -137,15 +137,20 @@ class Behavior:
         return self.kind != IDM
 
 
-def draw_behaviors(key: Array, is_traffic: Array, params) -> Behavior:
+def draw_behaviors(
+    key: Array, is_traffic: Array, params, randomized: Array | None = None
+) -> Behavior:
     """Sample every vehicle's class from `params.behavior.mixture` and its parameters:
-    uniform in the class ranges with `params.behavior.randomize` (`randomize_behavior`),
-    the class rows otherwise. In distribution; `jaxhighway.seeding` replays highway-env's own draws.
+    uniform in the class ranges with `params.behavior.randomize` (`randomize_behavior`)
+    where the scenario randomises that vehicle, the class rows otherwise. In
+    distribution; `jaxhighway.seeding` replays highway-env's own draws.
 
     Args:
         key: PRNG key.
         is_traffic: (num_vehicles,) bool, the slots that get a traffic model.
         params: env params (`behavior`, `idm.time_wanted`, `mobil`).
+        randomized: (num_vehicles,) bool, the slots the scenario calls
+            `randomize_behavior` on; None: every slot.
 
     Source: highway_env/vehicle/behavior.py::LinearVehicle.randomize_behavior
     """
@@ -159,8 +164,10 @@ def draw_behaviors(key: Array, is_traffic: Array, params) -> Behavior:
     (a_lo, a_hi), (s_lo, s_hi) = b.acceleration_range, b.steering_range
     drawn_a = a_lo + jax.random.uniform(key_a, (n, 3), f) * (a_hi - a_lo)
     drawn_s = s_lo + jax.random.uniform(key_s, (n, 2), f) * (s_hi - s_lo)
-    theta_a = jnp.where(b.randomize, drawn_a, b.acceleration[row])
-    theta_s = jnp.where(b.randomize, drawn_s, b.steering[row])
+    draw = b.randomize if randomized is None else b.randomize & randomized
+    draw = jnp.broadcast_to(draw, (n,))[:, None]
+    theta_a = jnp.where(draw, drawn_a, b.acceleration[row])
+    theta_s = jnp.where(draw, drawn_s, b.steering[row])
     linear = kind != IDM
     return Behavior(
         kind=kind.astype(jnp.int32),

@@ -18,7 +18,7 @@ from jaxhighway.action_config import (  # noqa: F401  (re-exported)
     DISCRETE_META_DEFAULTS,
     HIGHWAY_ENV_ACTIONS,
 )  # fmt: skip
-from jaxhighway.behaviors import mixed_traffic, resolve_traffic
+from jaxhighway.behaviors import resolve_traffic
 from jaxhighway.config_checks import (  # noqa: F401  (re-exported for the scenarios)
     MAX_FRAMES_PER_STEP,
     MAX_LANES,
@@ -211,12 +211,6 @@ def resolve_config(env_id: str, config: dict | None = None) -> dict:
         if time_bins(horizon, cfg["policy_frequency"]) < 1:
             _fail("observation", "horizon", horizon,
                   "it must hold at least one env step (1 / policy_frequency s)")  # fmt: skip
-    if mixed_traffic(cfg) and not getattr(scenario, "traffic_models", False):
-        raise NotImplementedError(
-            f"other_vehicles_type {cfg['other_vehicles_type']!r} / other_vehicles_mixture "
-            f"are available on highway-v0 and highway-fast-v0; {env_id} runs "
-            f"{IDM_VEHICLE!r} traffic only (not ported to this road yet)"
-        )
     scenario.validate(cfg)
     return cfg
 

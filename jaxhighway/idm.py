@@ -50,7 +50,9 @@ def idm_table(
     with_target: bool = False,
 ) -> Array:
     """(num_vehicles, 7) rows [x, speed, speed ratio, vx, vy, cos h, sin h] for IDM, and
-    an 8th column, the unclipped target speed, `with_target`.
+    an 8th column, `with_target`: the unclipped target speed that a linear model reads
+    (`getattr(ego, "target_speed", ego.speed)`: a kinematic controlled Vehicle, which has
+    no target lane either, reads its speed).
 
     The speed ratio max(v, 0) / |not_zero(v0)| uses each vehicle's target speed clipped
     to the speed limit. Gathering whole rows once per neighbour set is much cheaper on
@@ -63,7 +65,10 @@ def idm_table(
     direction = v.direction if direction is None else direction
     c, s = direction[:, 0], direction[:, 1]
     columns = [v.position[:, 0], v.speed, ratio, v.speed * c, v.speed * s, c, s]
-    return jnp.stack(columns + ([v.target_speed] if with_target else []), -1)
+    if with_target:
+        kinematic = v.is_controlled & (v.target_lane_index < 0)
+        columns.append(jnp.where(kinematic, v.speed, v.target_speed))
+    return jnp.stack(columns, -1)
 
 
 def free_road_term(ratio: Array, delta: Array, params: EnvParams, exact: bool = False) -> Array:

@@ -15,33 +15,36 @@ from jaxhighway.utils import not_zero, wrap_to_pi
 
 def linear_acceleration(
     theta: Array,
-    ego: Array,
-    front: Array,
+    speed: Array,
+    target: Array,
+    front_speed: Array,
+    d: Array,
     has_ego: Array,
     has_front: Array,
     time_wanted: Array,
     distance_wanted: Array,
     exact: bool = False,
 ) -> Array:
-    """theta . [vt, dv, dp] [m/s2] of ego rows behind front rows (`idm.idm_table` rows
-    with the target-speed column).
+    """theta . [vt, dv, dp] [m/s2] of ego vehicles behind front vehicles.
 
-    vt = target speed - speed; with a front vehicle dv = min(v_front - v, 0) and
+    vt = target - speed; with a front vehicle dv = min(v_front - v, 0) and
     dp = min(d - (d0 + max(v, 0) T), 0), else 0; 0 without an ego vehicle.
 
     Args:
-        theta: (num_vehicles, 3) the deciding vehicles' parameters; ego, front:
-            (..., num_vehicles, 8) rows; has_ego, has_front: (..., num_vehicles) bool;
-            time_wanted: (num_vehicles,) [s]; distance_wanted: () [m].
+        theta: (num_vehicles, 3) the deciding vehicles' parameters.
+        speed, target: (..., num_vehicles) the egos' speed and target speed [m/s]
+            (`getattr(ego, "target_speed", ego.speed)`: their speed where they have none).
+        front_speed: (..., num_vehicles) [m/s]; d: (..., num_vehicles) the egos'
+            `lane_distance_to` the fronts [m].
+        has_ego, has_front: (..., num_vehicles) bool.
+        time_wanted: (num_vehicles,) the deciders' T [s]; distance_wanted: () d0 [m].
         exact: NumPy's rounding of the 3-vector `np.dot`.
 
     Source: highway_env/vehicle/behavior.py::LinearVehicle.acceleration_features
     """
-    speed = ego[..., idm.SPEED]
-    vt = ego[..., idm.TARGET] - speed
+    vt = target - speed
     d_safe = distance_wanted + jnp.maximum(speed, 0) * time_wanted
-    d = front[..., idm.X] - ego[..., idm.X]
-    dv = jnp.where(has_front, jnp.minimum(front[..., idm.SPEED] - speed, 0), 0.0)
+    dv = jnp.where(has_front, jnp.minimum(front_speed - speed, 0), 0.0)
     dp = jnp.where(has_front, jnp.minimum(d - d_safe, 0), 0.0)
     acc = dot3(theta[:, 0], theta[:, 1], theta[:, 2], vt, dv, dp, exact)
     return jnp.where(has_ego, acc, 0.0)
@@ -67,7 +70,8 @@ def decider_acceleration(
     tau = deciders.time_wanted
     by_idm = idm.acceleration(free, ego, front, has_ego, has_front, params, exact, tau)
     by_linear = linear_acceleration(
-        deciders.acceleration, ego, front, has_ego, has_front, tau,
+        deciders.acceleration, ego[..., idm.SPEED], ego[..., idm.TARGET], front[..., idm.SPEED],
+        front[..., idm.X] - ego[..., idm.X], has_ego, has_front, tau,
         params.idm.distance_wanted, exact,
     )  # fmt: skip
     return jnp.where(deciders.linear, by_linear, by_idm)

@@ -80,6 +80,8 @@ class NetworkParams:
         duration: time limit [s] (inf: none, as highway-env's merge-v0).
         idm, mobil: traffic behaviour constants.
         spawn: the scenario's spawn parameters {name: array}.
+        behavior: the traffic models' class mixture and constants
+            (`jaxhighway.behaviors.BehaviorParams`), None for IDM-only traffic.
         policy_frequency: [Hz], static.
         episode_step_cap: static bound on an episode's steps where there is no time
             limit (for fixed-length rollouts and gymnax's `max_steps_in_episode`).
@@ -98,6 +100,7 @@ class NetworkParams:
     idm: IDMParams
     mobil: MOBILParams
     spawn: dict[str, Array]
+    behavior: Any = None
     policy_frequency: float = struct.field(pytree_node=False, default=1)
     episode_step_cap: int = struct.field(pytree_node=False, default=200)
     truncate_at_step_cap: bool = struct.field(pytree_node=False, default=False)

@@ -22,12 +22,14 @@ from jaxhighway.controller import slip_sine, speed_control, tangent_of_slip
 from jaxhighway.idm import desired_gap, free_road_term
 from jaxhighway.lanes import (
     LaneTable,
+    closest_lane_from,
     heading_at,
     is_reachable_from,
     local_coordinates,
     on_every_lane,
     on_lane,
 )
+from jaxhighway.linear_vehicle import linear_acceleration, linear_steering_tangent
 from jaxhighway.road_following import RoadTopology, follow_road
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import not_zero
@@ -64,7 +66,9 @@ class Geometry:
             neighbour search sees it (on the first of its search lanes it is on, plus
             that lane's offset) and whether some search lane has it.
         lane_distance: (N, O) [m], s of object j minus s of vehicle i, both on vehicle
-            i's current lane (`lane_distance_to`).
+            i's current lane (`lane_distance_to`); (O, O) where the road has linear
+            traffic and obstacles, the obstacles' rows on their own lanes (a linear
+            decider predicts an obstacle behind it too).
         speed_ratio: (N,) max(v, 0) / |not_zero(target speed clipped to the lane's
             speed limit)|, the IDM free-road ratio.
     """
@@ -120,8 +124,14 @@ def geometry(
         first = jnp.argmax(on_c, axis=1)
         seen = jnp.any(on_c, axis=1)
         seen_s = jnp.take_along_axis(s_c, first[:, None, :], axis=1)[:, 0]
-    own_s = s[v.lane_index]  # (N, O)
-    s_self = jnp.diagonal(own_s[:, :n])
+    lane_of = v.lane_index
+    if v.behavior is not None and m:  # RoadObject.__init__'s lane, fixed for an obstacle
+        obstacle_heading = obstacles.heading.astype(f)
+        obstacle_lane = closest_lane_from(lanes, coordinates[0][n:], coordinates[1][n:],
+                                          obstacle_heading, exact)  # fmt: skip
+        lane_of = jnp.concatenate([lane_of, obstacle_lane])
+    own_s = s[lane_of]  # (N, O), or (O, O)
+    s_self = jnp.diagonal(own_s[:, : own_s.shape[0]])
     limit = lanes.speed_limit[v.lane_index]
     target = jnp.clip(v.target_speed, 0, limit)
     return Geometry(
@@ -179,29 +189,39 @@ def neighbours(g: Geometry, query: Array) -> tuple[Array, Array]:
     return front.astype(jnp.int32), rear.astype(jnp.int32)
 
 
-def _interaction(ego: Array, front: Array, d: Array, params, exact: bool) -> Array:
+def _interaction(ego: Array, front: Array, d: Array, params, exact: bool, tau=None) -> Array:
     """a (d* / not_zero(d))^2 [m/s2] of ego rows behind front rows [speed, vx, vy, cos h,
-    sin h] (..., 5), at lane distances d (...,)."""
-    gap = desired_gap(ego[..., 0], ego[..., 1:3], ego[..., 3:5], front[..., 1:3], params.idm, exact)
+    sin h] (..., 5), at lane distances d (...,); `tau`: the deciders' time gaps (N,)."""
+    gap = desired_gap(ego[..., 0], ego[..., 1:3], ego[..., 3:5], front[..., 1:3], params.idm,
+                      exact, tau)  # fmt: skip
     return params.idm.comfort_acc_max * jnp.power(gap / not_zero(d), 2)
 
 
-def idm_accelerations(g: Geometry, delta: Array, front: Array, rear: Array, params, exact):
-    """The IDM accelerations that the vehicles' decisions need, each vehicle i deciding
-    with its own exponent delta_i (highway-env's `self.acceleration(ego, front)`).
+def idm_accelerations(
+    g: Geometry, delta: Array, front: Array, rear: Array, params, exact,
+    behavior=None, linear_target: Array | None = None,
+):  # fmt: skip
+    """The accelerations that the vehicles' decisions need, each vehicle i predicting
+    with its own model (highway-env's `self.acceleration(ego, front)`): the IDM with its
+    exponent delta_i, or its linear controller where `behavior` says so.
 
     Args:
         g: the frame's geometry.
         delta: (N,) exponents.
         front: (Q, N) front objects of each vehicle on Q lanes (-1: none).
         rear: (R, N) rear objects on the first R <= Q of those lanes.
+        behavior: the vehicles' `Behavior` rows, None for an IDM-only road.
+        linear_target: (N,) the target speed a linear model reads of each vehicle (its
+            speed where it has none), with `behavior`.
 
     Returns:
         (me_front (Q, N): i behind its front on each lane; rear_front (R, N): i's rear
-        behind i's front on that lane; rear_me (R, N): i's rear behind i), [m/s2]; 0 where
-        the ego is none or an obstacle, the free-road term where the front is none.
+        behind i's front on that lane; rear_me (R, N): i's rear behind i), [m/s2]. The
+        IDM gives 0 where the ego is none or an obstacle and the free-road term where the
+        front is none; a linear model predicts an obstacle ego too (speed 0, target 0).
 
-    Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration
+    Source: highway_env/vehicle/behavior.py::IDMVehicle.acceleration,
+    LinearVehicle.acceleration
     """
     n = g.speed_ratio.shape[0]
     num_objects = g.position.shape[0]
@@ -211,30 +231,54 @@ def idm_accelerations(g: Geometry, delta: Array, front: Array, rear: Array, para
     has_front, f = front >= 0, jnp.maximum(front, 0)
     rear_vehicle, e = (rear >= 0) & (rear < n), jnp.clip(rear, 0, n - 1)
     r_front = f[: rear.shape[0]]
+    tau = None if behavior is None else behavior.time_wanted
     # Free-road terms: the deciding vehicle's and its rears', all with its exponent.
     ratios = jnp.concatenate([g.speed_ratio[None], g.speed_ratio[e]])
     free = free_road_term(ratios, delta, params, exact)
     free_me, free_rear = free[0], free[1:]
     me_rows, front_rows, rear_rows = table[:n], table[f], table[e]
-    me_front = free_me - _interaction(me_rows, front_rows, flat_d[slots * num_objects + f],
-                                      params, exact)  # fmt: skip
+
+    def interaction(ego, front, d):
+        return _interaction(ego, front, d, params, exact, tau)
+
+    me_front = free_me - interaction(me_rows, front_rows, flat_d[slots * num_objects + f])
     me_front = jnp.where(has_front, me_front, free_me)
-    rear_front = free_rear - _interaction(
-        rear_rows, front_rows[: rear.shape[0]], flat_d[e * num_objects + r_front], params, exact
+    rear_front = free_rear - interaction(
+        rear_rows, front_rows[: rear.shape[0]], flat_d[e * num_objects + r_front]
     )
     rear_front = jnp.where(has_front[: rear.shape[0]], rear_front, free_rear)
-    rear_me = free_rear - _interaction(rear_rows, me_rows, flat_d[e * num_objects + slots],
-                                       params, exact)  # fmt: skip
-    return (
-        me_front,
-        jnp.where(rear_vehicle, rear_front, 0.0),
-        jnp.where(rear_vehicle, rear_me, 0.0),
+    rear_me = free_rear - interaction(rear_rows, me_rows, flat_d[e * num_objects + slots])
+    rear_front = jnp.where(rear_vehicle, rear_front, 0.0)
+    rear_me = jnp.where(rear_vehicle, rear_me, 0.0)
+    if behavior is None:
+        return me_front, rear_front, rear_me
+
+    speed = g.speed
+    target = jnp.concatenate([linear_target, jnp.zeros(num_objects - n, speed.dtype)])
+    has_rear, o = rear >= 0, jnp.maximum(rear, 0)  # any object, obstacles included
+
+    def linear(ego, has_ego, front, has_front, d):
+        return linear_acceleration(
+            behavior.acceleration, speed[ego], target[ego], speed[front], d, has_ego,
+            has_front, tau, params.idm.distance_wanted, exact,
+        )  # fmt: skip
+
+    by_linear = (
+        linear(slots, True, f, has_front, flat_d[slots * num_objects + f]),
+        linear(o, has_rear, r_front, has_front[: rear.shape[0]], flat_d[o * num_objects + r_front]),
+        linear(o, has_rear, slots, True, flat_d[o * num_objects + slots]),
+    )
+    return tuple(
+        jnp.where(behavior.linear, a_linear, a_idm)
+        for a_linear, a_idm in zip(by_linear, (me_front, rear_front, rear_me), strict=True)
     )
 
 
-def mobil(me_front, rear_front, rear_me, side: int, params, planned=None, right_way=None):
+def mobil(me_front, rear_front, rear_me, side: int, params, planned=None, right_way=None,
+          gain=None):  # fmt: skip
     """Whether MOBIL recommends each vehicle's move to the lane of row `side` of the
-    `idm_accelerations` (row 0 is the current lane).
+    `idm_accelerations` (row 0 is the current lane); `gain`: the deciders' own
+    LANE_CHANGE_MIN_ACC_GAIN (N,), default `params.mobil`'s.
 
     Vehicles whose route head names a lane (`planned`, (N,) bool) skip the advantage
     test: they move only towards that lane (`right_way`, (N,) bool: the sign of the move
@@ -257,7 +301,8 @@ def mobil(me_front, rear_front, rear_me, side: int, params, planned=None, right_
         + m.politeness
         * (new_following_pred_a - new_following_a + old_following_pred_a - old_following_a)
     )
-    advantage = ~(jerk < m.lane_change_min_acc_gain)
+    gain = m.lane_change_min_acc_gain if gain is None else gain
+    advantage = ~(jerk < gain)
     if planned is not None:
         towards_plan = right_way & ~(self_pred_a < -m.lane_change_max_braking_imposed)
         advantage = jnp.where(planned, towards_plan, advantage)
@@ -303,11 +348,12 @@ def _abort_lane_changes(g, v, old_target, target, check, params, exact) -> Array
     n = v.speed.shape[0]
     slots = jnp.arange(n)
     rank = jnp.cumsum(check.astype(jnp.int32)) - 1
+    tau = None if v.behavior is None else v.behavior.time_wanted[:, None]  # i's own T
     gap = desired_gap(
         g.speed[:n, None], g.velocity[:n, None], g.direction[:n, None], g.velocity[None, :n],
-        params.idm, exact,
+        params.idm, exact, tau,
     )  # fmt: skip
-    d = g.lane_distance[:, :n]
+    d = g.lane_distance[:n, :n]
     near = (slots[None, :] != slots[:, None]) & (d > 0) & (d < gap)  # (i, j)
 
     def body(k, target):
@@ -326,10 +372,12 @@ def act(
 ) -> tuple[Vehicles, Array, Array]:  # fmt: skip
     """Every vehicle's `act()` of one frame, in `road.vehicles` order.
 
-    Controlled vehicles follow the road; IDM vehicles (not crashed) follow the road, then
-    either resolve their ongoing lane change or, when their timer fires, try the left then
-    the right lane with MOBIL; then IDM on the current lane (and the target lane while
-    changing).
+    Controlled vehicles follow the road; traffic vehicles (not crashed) follow the road,
+    then either resolve their ongoing lane change or, when their timer fires, try the left
+    then the right lane with MOBIL; then their model's acceleration on the current lane
+    (and the target lane while changing). Where `v.behavior` is given, each traffic
+    vehicle decides and steers with its own model (`jaxhighway.behaviors`: the IDM or
+    LinearVehicle's controllers), predicting the others with it too.
 
     `coordinates`: as `geometry`'s. `lane_changes=False`: IDM vehicles skip their whole
     lane-change policy (no MOBIL, no abort, no timer reset). Absent vehicles
@@ -360,12 +408,19 @@ def act(
     fire = acting & ~mid_change & (params.mobil.lane_change_delay < v.timer) & lane_changes
     timer = jnp.where(fire, 0.0, v.timer)
 
+    behavior, linear_target, gain = v.behavior, None, None
+    if behavior is not None:
+        # `getattr(ego, "target_speed", ego.speed)`: a kinematic Vehicle has no target.
+        kinematic = v.is_controlled & ~controlled_follow_road
+        linear_target = jnp.where(kinematic, v.speed, v.target_speed)
+        gain = behavior.lane_change_min_acc_gain
+    models = (behavior, linear_target)
     if lane_changes:
         left, right = topo.left[lane], topo.right[lane]
         query = jnp.stack([lane, jnp.maximum(left, 0), jnp.maximum(right, 0), target])
         front, rear = neighbours(g, query)  # (4, N)
         me_front, rear_front, rear_me = idm_accelerations(g, v.delta, front, rear[:3], params,
-                                                          exact)  # fmt: skip
+                                                          exact, *models)  # fmt: skip
         for side, candidate in ((1, left), (2, right)):
             c = jnp.maximum(candidate, 0)
             s, r = g.lane_s[c, slots], g.lane_r[c, slots]
@@ -378,7 +433,7 @@ def act(
                     route_id - target_id
                 )
             change = change & mobil(me_front, rear_front, rear_me, side, params, planned,
-                                    right_way)  # fmt: skip
+                                    right_way, gain)  # fmt: skip
             target = jnp.where(change, candidate, target)
 
         check = mid_change & (topo.road[lane] == topo.road[target])
@@ -387,13 +442,17 @@ def act(
                           jnp.where(target == right, 2, 3)))  # fmt: skip
     else:  # only the current and target lanes' leaders matter; no rears, no MOBIL
         front, _ = neighbours(g, jnp.stack([lane, target]))
-        me_front, _, _ = idm_accelerations(g, v.delta, front, front[:0], params, exact)
+        me_front, _, _ = idm_accelerations(g, v.delta, front, front[:0], params, exact,
+                                           *models)  # fmt: skip
         which = jnp.where(target == lane, 0, 1)
 
     rows = lanes.take(target)
     s, r = g.lane_s[target, slots], g.lane_r[target, slots]
     future = heading_at(rows, s + v.speed * TAU_PURSUIT, exact)
     tan_steering = tangent_of_slip(slip_sine(r, future, v.heading, v.speed, exact), exact)
+    if behavior is not None:
+        linear = linear_steering_tangent(behavior.steering, r, future, v.heading, v.speed, exact)
+        tan_steering = jnp.where(behavior.linear & ~v.is_controlled, linear, tan_steering)
 
     acc = me_front[0]
     acc_target = jnp.take_along_axis(me_front, which[None], axis=0)[0]

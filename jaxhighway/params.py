@@ -435,6 +435,7 @@ def network_env_config(
         policy_frequency=cfg["policy_frequency"],
         traffic_check_collisions=True,
         controlled_slots=tuple(range(k)),
+        mixed_traffic=mixed_traffic(cfg),
         **fields,
         **interface_fields(cfg),
     )
@@ -577,11 +578,17 @@ def build(env_id: str, cfg: dict) -> tuple[EnvConfig, EnvParams]:
         idm=idm_defaults(),
         mobil=mobil_defaults(),
         policy_frequency=cfg["policy_frequency"],
-        behavior=behavior_params(mixture_of(cfg), cfg["randomize_behavior"] is not False)
-        if env_config.mixed_traffic
-        else None,
+        behavior=traffic_behavior_params(cfg),
     )
     return env_config, params
+
+
+def traffic_behavior_params(cfg: dict) -> BehaviorParams | None:
+    """`EnvParams.behavior` / `NetworkParams.behavior` of a resolved config: the class
+    mixture and whether linear parameters are drawn, None for IDM-only traffic."""
+    if not mixed_traffic(cfg):
+        return None
+    return behavior_params(mixture_of(cfg), cfg["randomize_behavior"] is not False)
 
 
 def idm_defaults() -> IDMParams:

@@ -209,22 +209,13 @@ def reset_from_highway_seed(
     if hasattr(env, "episode_start"):  # an observation wrapper: its own first observation
         _, state = reset_from_highway_seed(env.inner, params, seed)
         return env.episode_start(state, params)
+    _check_replayable(env)
     if not isinstance(env, HighwayEnv):  # a road-network scenario replays its own draws
         draws = env.scenario.seed_draws(env, params, int(seed))
         vehicles = as_kinematic_controlled(_placed(env)(params, *draws), env.env_config)
         f = float_dtype()
         state = EnvState(vehicles=vehicles, time=jnp.zeros((), f), steps=jnp.zeros((), jnp.int32))
         return _observed(env)(state, params), state
-    if env.config.get("randomize_behavior") is False:
-        raise ValueError(
-            "reset_from_highway_seed replays highway-env's draws, and highway-env's "
-            "highway always randomises its traffic (randomize_behavior=False is jaxhighway's)"
-        )
-    if env.config.get("other_vehicles_mixture") is not None:
-        raise ValueError(
-            "reset_from_highway_seed replays highway-env's draws, and highway-env has no "
-            "other_vehicles_mixture (one class per road): use env.reset(key, params)"
-        )
     s = _spawn_arrays(env, params, int(seed))
     c = env.env_config
     f = float_dtype()
@@ -254,6 +245,27 @@ def reset_from_highway_seed(
         steps=jnp.zeros((), jnp.int32),
     )
     return _observed(env)(state, params), state
+
+
+def _check_replayable(env) -> None:
+    """Raise ValueError where the env's traffic is jaxhighway's own, not one highway-env
+    can draw: a class mixture, or `randomize_behavior` other than the scenario's."""
+    if env.config.get("other_vehicles_mixture") is not None:
+        raise ValueError(
+            "reset_from_highway_seed replays highway-env's draws, and highway-env has no "
+            "other_vehicles_mixture (one class per road): use env.reset(key, params)"
+        )
+    choice = env.config.get("randomize_behavior")
+    if choice is None:
+        return
+    own = np.asarray(getattr(getattr(env, "scenario", None), "randomized_traffic", True))
+    if not np.all(own == choice):
+        which = "every" if np.all(own) else "no" if not np.any(own) else "only some"
+        raise ValueError(
+            f"reset_from_highway_seed replays highway-env's draws, and highway-env's "
+            f"{env.env_config.env_id} calls randomize_behavior on {which} traffic vehicle "
+            f"(randomize_behavior={choice} is jaxhighway's)"
+        )
 
 
 # Compiled once at -O0 (`numerics.O0_COMPILER_OPTIONS`) rather than run op by op as eager

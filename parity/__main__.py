@@ -11,6 +11,7 @@ highway-env). Prints a table and writes it as JSON and Markdown. Examples:
     python -m parity --suite roundabout-v0 roundabout-v1 --bit-exact --seeds 200
     python -m parity --suite two-way-v0 u-turn-v0 u-turn-v1 --policy random lanes --seeds 200
     python -m parity --suite highway-linear highway-mixture --bit-exact --seeds 200
+    python -m parity --suite merge-linear roundabout-mixture --bit-exact --seeds 200
 
 With --bit-exact, jaxhighway rounds as NumPy does (`jaxhighway.make(..., bit_exact=True)`)
 and the table's errors should all read 0.
@@ -182,6 +183,20 @@ SUITE = {
     },
     "highway-mixture": ("highway-v0", {"other_vehicles_mixture": EQUAL_MIXTURE}),
     "multi-agent-mixture": ("highway-v0", {**MULTI_AGENT, "other_vehicles_mixture": EQUAL_MIXTURE}),
+    # The same on every road network (merge, exit and two-way keep the class constants,
+    # the roundabout randomises all its traffic, u-turn its first vehicle).
+    **{
+        f"{env_id.removesuffix('-v0')}-{name.removesuffix('Vehicle').lower()}": (
+            env_id,
+            {"other_vehicles_type": f"highway_env.vehicle.behavior.{name}"},
+        )
+        for env_id in NETWORK_V0_IDS
+        for name in ("LinearVehicle", "AggressiveVehicle", "DefensiveVehicle")
+    },
+    **{
+        f"{env_id.removesuffix('-v0')}-mixture": (env_id, {"other_vehicles_mixture": EQUAL_MIXTURE})
+        for env_id in NETWORK_V0_IDS
+    },
     # ContinuousAction / DiscreteAction: the controlled vehicles are kinematic Vehicles.
     "highway-continuous": ("highway-v0", {"action": {"type": "ContinuousAction"}}),
     "highway-continuous-limits": (

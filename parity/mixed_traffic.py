@@ -15,7 +15,8 @@ def mix_traffic(hw_env: Any, mixture: dict, seed: int) -> list[str]:
     `mixture` ({class name or path: weight}) with a generator seeded by `seed`.
 
     The new vehicle keeps the old one's dynamic state (`create_from`: position, heading,
-    speed, targets, route, timer) and its collision flag, and is randomised as highway-v0
+    speed, targets, route, timer), its collision flag and whether it changes lanes, and
+    is randomised as highway-v0
     randomises its traffic (`randomize_behavior`, drawing from highway-env's generator).
     Returns the class names in `road.vehicles` order (controlled vehicles: "controlled").
     """
@@ -36,6 +37,7 @@ def mix_traffic(hw_env: Any, mixture: dict, seed: int) -> list[str]:
         cls = classes[rng.choice(len(classes), p=weights / weights.sum())]
         new = cls.create_from(old)
         new.check_collisions = old.check_collisions
+        new.enable_lane_change = old.enable_lane_change  # exit-v0, two-way-v0: off
         new.randomize_behavior()
         u.road.vehicles[i] = new
         names.append(cls.__name__)

@@ -127,6 +127,115 @@ def test_lockstep_episodes(env_id, config, seed):
     assert r.max_errors["position"] < 1e-6
 
 
+# (env id, road of the two parallel lanes used) for a kinematic ego among linear traffic.
+KINEMATIC_EGO_ROADS = {"highway-v0": ("0", "1"), "merge-v0": ("a", "b")}
+
+
+@pytest.mark.parametrize("env_id", list(KINEMATIC_EGO_ROADS))
+def test_linear_traffic_predicts_a_kinematic_ego_at_its_own_speed(env_id):
+    """A LinearVehicle predicts a vehicle's acceleration from `getattr(ego, "target_speed",
+    ego.speed)`: a kinematic controlled Vehicle (ContinuousAction) has no target speed,
+    so MOBIL predicts it holds its speed (vt = 0) when the linear vehicle moves in front
+    of it. Here that change is safe in highway-env (it happens), and reading the
+    ego's target as 0 (vt = -v, as the IDM's default reads it) would forbid it."""
+    f, t = KINEMATIC_EGO_ROADS[env_id]
+    # merge-v0's reward tests `action in [0, 2]`: highway-env needs a 1-axis action there.
+    cfg = {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR], "policy_frequency": 15,
+           "action": {"type": "ContinuousAction", "lateral": env_id == "highway-v0"}}  # fmt: skip
+    if env_id == "highway-v0":
+        cfg.update(vehicles_count=2, lanes_count=2)
+    action = np.zeros(2 if env_id == "highway-v0" else 1)
+    with H.x64():
+        hw = H.make_hw(env_id, cfg)
+        road = hw.unwrapped.road
+        ego, linear, slow, *rest = road.vehicles
+        spots = [(ego, 40.0, 1, 22.0), (linear, 125.0, 0, 20.0), (slow, 140.0, 0, 15.0)]
+        spots += [(v, 10.0 - 15 * i, 0, 15.0) for i, v in enumerate(rest[:-1])]
+        if env_id == "highway-v0":
+            spots += [(rest[-1], -20.0, 0, 15.0)] if rest else []
+        for v, x, lane, speed in spots:
+            H.set_vehicle(road, v, (x, 4.0 * lane), 0.0, speed, timer=0.2)
+            if v is not ego:
+                v.target_lane_index, v.target_speed = (f, t, lane), speed
+        linear.target_speed, linear.timer = 30.0, 1.5
+        env, params, state = from_highway_env(hw)
+        hw.step(action)
+        assert linear.target_lane_index == (f, t, 1)  # highway-env moves in front of the ego
+        _, got, *_ = env.step_env(jax.random.key(0), state, action, params)
+        want = H.hw_state(hw).vehicles
+        H.assert_equal("target lanes", got.vehicles.target_lane_index, want.target_lane_index)
+        H.assert_close("positions", got.vehicles.position, want.position, atol=1e-9, rtol=0)
+
+
+NETWORK_CASES = [
+    ("roundabout-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
+    ("merge-v0", {"other_vehicles_mixture": FOUR}, 0),
+    ("exit-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 1),
+    ("two-way-v0", {"other_vehicles_mixture": FOUR}, 2),
+    ("u-turn-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 3),
+    ("merge-generic-v0", {"other_vehicles_type": B.CLASS_PATHS[B.DEFENSIVE]}, 4),
+    ("roundabout-generic-v1", {"other_vehicles_mixture": FOUR}, 5),
+]
+
+
+@pytest.mark.parametrize("env_id, config, seed", H.slow_except(NETWORK_CASES, {0, 1}))
+def test_network_lockstep_episodes(env_id, config, seed):
+    """Every traffic class on the road networks (curved and sine lanes, routes, merge-v0's
+    obstacle), whole episodes against highway-env (merge-v0: 60 steps), float64 default
+    mode: within 1e-6 m with the same discrete events (bit-exact: `python -m parity`)."""
+    with H.x64():
+        r = run_episode(env_id, config, seed, "random", max_steps=60)
+    assert r.first_divergence is None, r.mismatches
+    assert r.first_over_tolerance is None, r.mismatches
+
+
+@pytest.mark.parametrize(
+    "env_id, config",
+    [
+        ("roundabout-v0", {}),  # every traffic vehicle randomised
+        ("u-turn-v0", {}),  # the first one only
+        ("merge-generic-v1", {}),  # none (class constants)
+        ("roundabout-generic-v0", {"roundabout_lanes": 1, "vehicles_count": 25}),  # absent slots
+    ],
+)
+def test_network_seeded_reset_replays_randomize_behavior(env_id, config):
+    """`reset_from_highway_seed` on the networks draws a LinearVehicle's parameters where
+    highway-env's scenario calls `randomize_behavior` (3 + 2 uniforms before DELTA), and
+    keeps the class constants elsewhere (within 1e-12: the roundabouts' default-mode
+    trigonometry; bit-exact mode: `python -m parity.reset_equality`)."""
+    config = {**config, "other_vehicles_type": B.CLASS_PATHS[B.DEFENSIVE]}
+    with H.x64():
+        hw = H.make_hw(env_id, config)
+        state = H.seeded_reset_against_highway_env(hw, 3)
+    b = state.vehicles.behavior
+    traffic = ~np.asarray(state.vehicles.is_controlled) & np.asarray(
+        True if state.vehicles.present is None else state.vehicles.present
+    )
+    assert np.all(np.asarray(b.kind)[traffic] == B.DEFENSIVE)
+    constant = np.all(np.asarray(b.acceleration) == B.CLASS_ACCELERATION[B.DEFENSIVE - 1], axis=1)
+    assert np.any(~constant[traffic]) == (env_id != "merge-generic-v1")
+    assert np.any(constant[traffic]) == (env_id in ("u-turn-v0", "merge-generic-v1"))
+
+
+def test_network_spawn_randomizes_as_the_scenario_does():
+    """The sampled reset draws linear parameters for the vehicles highway-env randomises
+    (u-turn-v0: the first traffic vehicle only) unless `randomize_behavior` says
+    otherwise; the seeded reset refuses a choice highway-env's scenario does not make."""
+    for choice, drawn in ((None, [True] + [False] * 5), (True, [True] * 6), (False, [False] * 6)):
+        env, params = jaxhighway.make("u-turn-v0", {"other_vehicles_type": "AggressiveVehicle",
+                                                    "randomize_behavior": choice})  # fmt: skip
+        _, state = env.reset(jax.random.key(0), params)
+        theta = np.asarray(state.vehicles.behavior.acceleration)[env.num_agents :]
+        constant = np.all(np.isclose(theta, B.CLASS_ACCELERATION[B.AGGRESSIVE - 1]), axis=1)
+        np.testing.assert_array_equal(~constant, drawn)
+        if choice is not None:
+            with pytest.raises(ValueError, match="randomize_behavior"):
+                jaxhighway.reset_from_highway_seed(env, params, 0)
+    env, params = jaxhighway.make("roundabout-v0", {"other_vehicles_type": "LinearVehicle",
+                                                   "randomize_behavior": True})  # fmt: skip
+    jaxhighway.reset_from_highway_seed(env, params, 0)  # highway-env's own choice there
+
+
 def test_mixture_is_a_param():
     """The class fractions are params: changing them does not retrace, and each class
     comes out at its fraction."""
@@ -167,6 +276,8 @@ def test_class_parameters_without_randomization():
         np.testing.assert_allclose(rows, np.broadcast_to(B.CLASS_ACCELERATION[k - 1], rows.shape),
                                    rtol=1e-6)  # fmt: skip
     np.testing.assert_array_equal(np.asarray(b.time_wanted)[kind == B.IDM], 1.5)
+    env, params = jaxhighway.make("highway-v0", {"other_vehicles_type": "LinearVehicle",
+                                                 "randomize_behavior": False})  # fmt: skip
     with pytest.raises(ValueError, match="randomize_behavior"):
         jaxhighway.reset_from_highway_seed(env, params, 0)
     with pytest.raises(ValueError, match="randomize_behavior"):
@@ -198,9 +309,7 @@ def test_bad_traffic_config(config, match):
         jaxhighway.make("highway-v0", config)
 
 
-def test_traffic_models_elsewhere_and_bad_params():
-    with pytest.raises(NotImplementedError, match="merge-v0"):
-        jaxhighway.make("merge-v0", {"other_vehicles_type": "LinearVehicle"})
+def test_bad_traffic_params():
     env, params = jaxhighway.make("highway-v0", {"other_vehicles_mixture": FOUR})
     with pytest.raises(ValueError, match="mixture"):
         params.behavior.replace(mixture=[1.0, -1.0, 0.0, 0.0])

@@ -40,10 +40,11 @@ from jaxhighway.params import (
     mobil_defaults,
     network_env_config,
     target_speeds,
+    traffic_behavior_params,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
-from jaxhighway.scenarios.placement import place_vehicles
+from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -149,6 +150,7 @@ class ExitScenario:
             duration=scalar(cfg["duration"]),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
+            behavior=traffic_behavior_params(cfg),
             spawn={
                 "ego_spacing": scalar(cfg["ego_spacing"]),
                 "vehicles_density": scalar(cfg["vehicles_density"]),
@@ -181,7 +183,8 @@ class ExitScenario:
             return s, s
 
         _, rest = jax.lax.scan(place, first, (offset[1:], u[1:]))
-        return self.vehicles(env, params, lane, jnp.concatenate([first[None], rest]))
+        s = jnp.concatenate([first[None], rest])
+        return self.vehicles(env, params, lane, s, traffic_behaviors(key, env, params))
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
@@ -202,7 +205,7 @@ class ExitScenario:
         for offset_i, u_i in zip(offset, u, strict=True):
             x = (3 * offset_i if x is None else x) + offset_i * u_i
             s.append(x)
-        return (lane, jnp.asarray(np.array(s), float_dtype()))
+        return (lane, jnp.asarray(np.array(s), float_dtype()), class_traffic_rows(env, params))
 
     def offsets(self, env, params, traffic_lane) -> jax.Array:
         """`create_random`'s offset of every vehicle, controlled first (K + M,) [m]."""
@@ -223,16 +226,17 @@ class ExitScenario:
         speed = jnp.where(jnp.arange(spawn_lane.shape[0]) < k, EGO_SPEED, limit)
         return speed.astype(float_dtype()), spawn_lane
 
-    def vehicles(self, env, params, traffic_lane, s) -> Vehicles:
-        """The vehicles of an episode from the traffic's lane ids (M,) and every vehicle's
-        s on its lane (K + M,) [m], controlled first."""
+    def vehicles(self, env, params, traffic_lane, s, behavior=None) -> Vehicles:
+        """The vehicles of an episode from the traffic's lane ids (M,), every vehicle's
+        s on its lane (K + M,) [m], controlled first, and every slot's traffic model
+        (None: IDM only)."""
         speed, spawn_lane = self._speeds(env, params, traffic_lane)
         heading = jnp.zeros_like(s)
         delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
         # The traffic plans its route to "3"; the controlled vehicles have none.
         destination = jnp.where(jnp.arange(s.shape[0]) < env.num_agents, -1, 0)
         return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta,
-                              destination.astype(jnp.int32))  # fmt: skip
+                              destination.astype(jnp.int32), behavior=behavior)  # fmt: skip
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.

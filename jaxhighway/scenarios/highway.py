@@ -123,7 +123,6 @@ class HighwayScenario:
         "GrayscaleObservation",
     )  # fmt: skip
     action_types = VEHICLE_ACTION_TYPES
-    traffic_models = True  # every behaviour class of jaxhighway.behaviors
     name = "highway"
     ids = ("highway-v0", "highway-fast-v0")
 

@@ -41,9 +41,10 @@ from jaxhighway.params import (
     mobil_defaults,
     network_env_config,
     target_speeds,
+    traffic_behavior_params,
 )
 from jaxhighway.rewards import weighted_sum
-from jaxhighway.scenarios.placement import place_vehicles
+from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -175,6 +176,7 @@ class MergeScenario:
             duration=scalar(np.inf),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
+            behavior=traffic_behavior_params(cfg),
             spawn=self.spawn_params(cfg, f),
             policy_frequency=cfg["policy_frequency"],
             episode_step_cap=self.EPISODE_STEP_CAP,
@@ -206,7 +208,7 @@ class MergeScenario:
         speed = jnp.asarray([v0 for _, v0 in TRAFFIC], f) + jax.random.uniform(
             key_speed, (m,), f, -1, 1
         )
-        return self.vehicles(env, params, lane_id, s, speed)
+        return self.vehicles(env, params, lane_id, s, speed, traffic_behaviors(key, env, params))
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
@@ -220,12 +222,14 @@ class MergeScenario:
             speed.append(v0 + rng.uniform(-1.0, 1.0))
         f = float_dtype()
         return (jnp.asarray(lane), jnp.asarray(np.array(s), f),
-            jnp.asarray(np.array(speed), f),
+            jnp.asarray(np.array(speed), f), class_traffic_rows(env, params),
         )  # fmt: skip
 
-    def vehicles(self, env, params, traffic_lane, traffic_s, traffic_speed) -> Vehicles:
+    def vehicles(self, env, params, traffic_lane, traffic_s, traffic_speed,
+                 behavior=None) -> Vehicles:  # fmt: skip
         """The vehicles of an episode from the traffic's lane ids on ("a", "b") (3,), spawn
-        s (3,) [m] and speeds (3,) [m/s] (the agents and the merger are fixed)."""
+        s (3,) [m], speeds (3,) [m/s] (the agents and the merger are fixed) and every
+        slot's traffic model (None: IDM only)."""
         f = float_dtype()
         spec, k = env.spec, env.num_agents
         ab = jnp.asarray([spec.lane_id(("a", "b", i)) for i in range(2)], jnp.int32)
@@ -241,7 +245,8 @@ class MergeScenario:
         target_speed = speed.at[-1].set(MERGER_TARGET)
         heading = jnp.zeros_like(s)  # highway-env's constructors' default
         delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
-        return place_vehicles(env, params, spawn_lane, s, speed, heading, target_speed, delta)
+        return place_vehicles(env, params, spawn_lane, s, speed, heading, target_speed, delta,
+                              behavior=behavior)  # fmt: skip
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.

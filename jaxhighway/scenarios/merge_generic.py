@@ -37,7 +37,12 @@ from jaxhighway.network import (
     straight_road_network,
 )
 from jaxhighway.scenarios.merge import EGO_SPEED, MERGER_SPEED, MERGER_TARGET, MergeScenario
-from jaxhighway.scenarios.placement import place_in_turn, place_vehicles
+from jaxhighway.scenarios.placement import (
+    class_traffic_rows,
+    place_in_turn,
+    place_vehicles,
+    traffic_behaviors,
+)
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -154,7 +159,8 @@ class MergeGenericScenario(MergeScenario):
         first, placed = place_in_turn(tries, fixed, clash)
         pick = jax.tree.map(lambda a: jnp.take_along_axis(a, first[:, None], 1)[:, 0], tries)
         speed = SPEED + jax.random.uniform(key_speed, (m,), f, -SPEED_SPREAD, SPEED_SPREAD)
-        return self.vehicles(env, params, pick["lane"], pick["s"], speed, placed)
+        behavior = traffic_behaviors(key, env, params)
+        return self.vehicles(env, params, pick["lane"], pick["s"], speed, placed, behavior)
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
@@ -184,12 +190,15 @@ class MergeGenericScenario(MergeScenario):
         f = float_dtype()
         return (jnp.asarray(lane_ids, jnp.int32), jnp.asarray(np.array(s_values), f),
             jnp.asarray(np.array(speeds), f), jnp.asarray(placed, bool),
+            class_traffic_rows(env, params),
         )  # fmt: skip
 
-    def vehicles(self, env, params, traffic_lane, traffic_s, traffic_speed, placed) -> Vehicles:
+    def vehicles(self, env, params, traffic_lane, traffic_s, traffic_speed, placed,
+                 behavior=None) -> Vehicles:  # fmt: skip
         """The vehicles of an episode from the traffic's lane ids on ("a", "b") (M,), s
-        (M,) [m], speeds (M,) [m/s] and whether each was placed (M,); the placed ones and
-        the merger come first, the absent slots last."""
+        (M,) [m], speeds (M,) [m/s], whether each was placed (M,) and every slot's
+        traffic model (None: IDM only); the placed ones and the merger come first, the
+        absent slots last."""
         f = float_dtype()
         spec, k = env.spec, env.num_agents
         lanes = env.env_config.lanes_count
@@ -208,7 +217,7 @@ class MergeGenericScenario(MergeScenario):
         heading = jnp.zeros_like(s)
         delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
         return place_vehicles(env, params, spawn_lane, s, speed, heading, target_speed, delta,
-                              present=present)  # fmt: skip
+                              present=present, behavior=behavior)  # fmt: skip
 
     def terminated(self, env, v: Vehicles, params) -> jax.Array:
         """Source: highway_env/envs/merge_env.py::MergeGenericEnv._is_terminated"""

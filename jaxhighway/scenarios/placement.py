@@ -8,8 +8,17 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax import Array
 
+from jaxhighway.behaviors import (
+    IDM,
+    Behavior,
+    class_id,
+    draw_behaviors,
+    host_behavior_row,
+    stack_rows,
+)
 from jaxhighway.controller import speed_to_index
 from jaxhighway.lanes import closest_lane, position_at
 from jaxhighway.types import Vehicles
@@ -19,7 +28,7 @@ from jaxhighway.utils import float_dtype
 def place_vehicles(
     env, params, spawn_lane: Array, s: Array, speed: Array, heading: Array,
     target_speed: Array, delta: Array, destination: Array | None = None,
-    present: Array | None = None,
+    present: Array | None = None, behavior: Behavior | None = None,
 ) -> Vehicles:  # fmt: skip
     """The vehicles of an episode, the env's K controlled vehicles first.
 
@@ -39,6 +48,8 @@ def place_vehicles(
             present: (N,) bool, False for the vehicles a spawn left out, or None where
             every slot is a vehicle. The present ones are moved first (in order) and the
             absent ones last (`Vehicles.present`, `with_absent_slots`).
+        behavior: (N, ...) each slot's traffic model (`traffic_behaviors`,
+            `TrafficRows`), None on an IDM-only road.
     """
     f = float_dtype()
     exact = env.bit_exact
@@ -48,6 +59,7 @@ def place_vehicles(
             a[order] for a in (spawn_lane, s, speed, heading, target_speed, delta, present)
         )
         destination = None if destination is None else destination[order]
+        behavior = None if behavior is None else jax.tree.map(lambda a: a[order], behavior)
     s = s.astype(f)
     position = position_at(params.lanes.take(spawn_lane), s, jnp.zeros_like(s), exact)
     heading = heading.astype(f)
@@ -73,8 +85,55 @@ def place_vehicles(
         check_collisions=jnp.ones(n, bool),
         is_controlled=is_controlled,
         route=None if destination is None else env.route_table.plan(lane, destination),
+        behavior=behavior,
     )
     return v if present is None else with_absent_slots(v, present)
+
+
+def randomized_slots(env) -> np.ndarray:
+    """(N,) bool, the slots whose traffic vehicle draws its linear parameters at reset:
+    those highway-env's scenario calls `randomize_behavior` on (`randomize_behavior`
+    None, the default; the scenario's `randomized_traffic`: a bool for all its traffic
+    vehicles or one per traffic vehicle in `road.vehicles` order), every traffic vehicle
+    (True) or none (False)."""
+    n, k = env.env_config.num_vehicles, env.num_agents
+    choice = env.config.get("randomize_behavior")
+    own = getattr(env.scenario, "randomized_traffic", False)
+    traffic = np.broadcast_to(np.asarray(own if choice is None else choice, bool), (n - k,))
+    return np.concatenate([np.zeros(k, bool), traffic])
+
+
+def traffic_behaviors(key: Array, env, params) -> Behavior | None:
+    """Every slot's traffic model at a sampled reset (`draw_behaviors`, the controlled
+    vehicles' rows IDM), or None on an IDM-only road. Draws from `fold_in(key, 1)`, so
+    the scenario's own draws from `key` stay as they are."""
+    if not env.env_config.mixed_traffic:
+        return None
+    n, k = env.env_config.num_vehicles, env.num_agents
+    return draw_behaviors(jax.random.fold_in(key, 1), jnp.arange(n) >= k, params,
+                          jnp.asarray(randomized_slots(env)))  # fmt: skip
+
+
+class TrafficRows:
+    """The traffic models of a seeded reset, replayed on the host in highway-env's draw
+    order: `add(rng)` where the scenario creates a traffic vehicle (an absent slot
+    included), with highway-env's generator where it calls `randomize_behavior` on it (a
+    LinearVehicle draws 3 + 2 uniforms there, before the IDM exponent's draw) and None
+    where it keeps the class constants; `stacked()` gives the (N, ...) `Behavior` in slot
+    order, or None on an IDM-only road."""
+
+    def __init__(self, env, params):
+        self.mixed = env.env_config.mixed_traffic
+        self.params = params
+        self.kind = class_id(env.config["other_vehicles_type"])
+        self.rows = [host_behavior_row(IDM, None, params) for _ in range(env.num_agents)]
+
+    def add(self, rng: np.random.Generator | None = None) -> None:
+        if self.mixed:
+            self.rows.append(host_behavior_row(self.kind, rng, self.params))
+
+    def stacked(self) -> Behavior | None:
+        return stack_rows(self.rows) if self.mixed else None
 
 
 def with_absent_slots(v: Vehicles, present: Array) -> Vehicles:
@@ -139,3 +198,12 @@ def present_first(present: Array) -> Array:
     """The slot order that keeps the present vehicles first, in order, and moves the
     absent ones last (stable): (N,) int32 indices into the (N,) slots."""
     return jnp.argsort(~present, stable=True).astype(jnp.int32)
+
+
+def class_traffic_rows(env, params) -> Behavior | None:
+    """`TrafficRows.stacked()` of a scenario that calls `randomize_behavior` on none of its
+    traffic: every traffic slot its class's constants (no draw)."""
+    rows = TrafficRows(env, params)
+    for _ in range(env.env_config.num_vehicles - env.num_agents):
+        rows.add()
+    return rows.stacked()

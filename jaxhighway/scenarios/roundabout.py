@@ -47,11 +47,12 @@ from jaxhighway.params import (
     mobil_defaults,
     network_env_config,
     target_speeds,
+    traffic_behavior_params,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
-from jaxhighway.scenarios.placement import place_vehicles
+from jaxhighway.scenarios.placement import TrafficRows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -147,6 +148,7 @@ class RoundaboutScenario:
     observation_types = NETWORK_OBSERVATION_TYPES
     action_types = VEHICLE_ACTION_TYPES
     MAX_AGENTS = len(AGENT_SPOTS)
+    randomized_traffic = True  # randomize_behavior on every traffic vehicle
 
     def default_config(self, env_id: str) -> dict:
         cfg = {k: copy.deepcopy(HIGHWAY_DEFAULTS[k]) for k in ABSTRACT_KEYS}
@@ -200,6 +202,7 @@ class RoundaboutScenario:
             duration=scalar(cfg["duration"]),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
+            behavior=traffic_behavior_params(cfg),
             spawn=self.spawn_params(cfg, f),
             policy_frequency=cfg["policy_frequency"],
         )
@@ -233,16 +236,19 @@ class RoundaboutScenario:
         destination = destination.at[0].set(jnp.where(incoming >= 0, incoming, destination[0]))
         lo, hi = params.idm.delta_range[0], params.idm.delta_range[1]
         delta = jax.random.uniform(key_delta, (m,), f, lo, hi)
-        return self.vehicles(env, params, normal[:, 0], normal[:, 1], destination, delta)
+        behavior = traffic_behaviors(key, env, params)
+        return self.vehicles(env, params, normal[:, 0], normal[:, 1], destination, delta, behavior)
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (for each traffic vehicle in order: `normal()` for s, `normal()` for the
-        speed, the destination's `choice` unless configured, `uniform` for delta)."""
+        speed, the destination's `choice` unless configured, a LinearVehicle's 3 + 2
+        `uniform`, `uniform` for delta)."""
         rng = np.random.Generator(np.random.PCG64(seed))
         lo, hi = (float(x) for x in np.asarray(params.idm.delta_range))
         incoming = int(params.spawn["incoming_destination"])
         s_noise, speed_noise, destination, delta = [], [], [], []
+        behaviors = TrafficRows(env, params)
         for i in range(len(TRAFFIC)):
             s_noise.append(rng.normal())
             speed_noise.append(rng.normal())
@@ -250,15 +256,18 @@ class RoundaboutScenario:
                 destination.append(incoming)
             else:
                 destination.append(EXITS.index(str(rng.choice(list(EXITS)))))
+            behaviors.add(rng)
             delta.append(rng.uniform(low=lo, high=hi))
         f = float_dtype()
         return (jnp.asarray(np.array(s_noise), f), jnp.asarray(np.array(speed_noise), f),
-            jnp.asarray(destination), jnp.asarray(np.array(delta), f),
+            jnp.asarray(destination), jnp.asarray(np.array(delta), f), behaviors.stacked(),
         )  # fmt: skip
 
-    def vehicles(self, env, params, s_noise, speed_noise, destination, delta) -> Vehicles:
+    def vehicles(self, env, params, s_noise, speed_noise, destination, delta,
+                 behavior=None) -> Vehicles:  # fmt: skip
         """The vehicles of an episode from the traffic's standard-normal draws for s and
-        speed (4,) each, destination indices into `EXITS` (4,) and exponents (4,)."""
+        speed (4,) each, destination indices into `EXITS` (4,), exponents (4,) and every
+        slot's traffic model (None: IDM only)."""
         f = float_dtype()
         spec, k = env.spec, env.num_agents
         agents = AGENT_SPOTS[:k]
@@ -274,7 +283,8 @@ class RoundaboutScenario:
         agent_dest = [DESTINATIONS.index(d) for _, d in agents]
         dest = jnp.concatenate([jnp.asarray(agent_dest, jnp.int32), destination.astype(jnp.int32)])
         delta = jnp.concatenate([jnp.zeros(k, f), delta.astype(f)])
-        return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta, dest)
+        return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta, dest,
+                              behavior=behavior)  # fmt: skip
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.

@@ -37,7 +37,12 @@ from jaxhighway.network import (
     SineLane,
     StraightLane,
 )
-from jaxhighway.scenarios.placement import place_in_turn, place_vehicles
+from jaxhighway.scenarios.placement import (
+    TrafficRows,
+    place_in_turn,
+    place_vehicles,
+    traffic_behaviors,
+)
 from jaxhighway.scenarios.roundabout import AGENT_SPEED, AGENT_SPOTS, RoundaboutScenario
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
@@ -231,14 +236,16 @@ class RoundaboutGenericScenario(RoundaboutScenario):
         destination = jnp.where(configured >= 0, configured, destination)
         lo, hi = params.idm.delta_range[0], params.idm.delta_range[1]
         delta = jax.random.uniform(keys[5], (m,), f, lo, hi)
-        return self.vehicles(env, params, *pick, speed, destination, delta, placed)
+        behavior = traffic_behaviors(key, env, params)
+        return self.vehicles(env, params, *pick, speed, destination, delta, placed, behavior)
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (for each traffic vehicle, up to 10 tries of `integers(0, 7)`,
         `integers(0, lanes)` and `uniform(5, max(5, length - 5))`; once a try is clear,
         `normal()` for the speed, `integers(0, 4)` for the destination unless configured,
-        `uniform` for delta), with highway-env's lane geometry in float64."""
+        a LinearVehicle's 3 + 2 `uniform`, `uniform` for delta), with highway-env's lane
+        geometry in float64."""
         rng = np.random.Generator(np.random.PCG64(seed))
         net = make_road(env.config)
         lo, hi = (float(x) for x in np.asarray(params.idm.delta_range))
@@ -248,6 +255,7 @@ class RoundaboutGenericScenario(RoundaboutScenario):
             lane = net.get_lane(lane_index)
             points.append(lane.position(lane.length - AGENT_END_GAP, 0.0))
         rows = []  # (lane id, s, speed, destination, delta, placed)
+        behaviors = TrafficRows(env, params)
         for _ in range(env.env_config.vehicles_count):
             for _ in range(TRIES):
                 f_, t_ = SPAWN_ROADS[rng.integers(0, len(SPAWN_ROADS))]
@@ -258,24 +266,27 @@ class RoundaboutGenericScenario(RoundaboutScenario):
                 if all(np.linalg.norm(point - p) >= SAFE_DISTANCE for p in points):
                     speed = SPEED + rng.normal() * SPEED_DEVIATION
                     dest = configured if configured >= 0 else int(rng.integers(0, len(EXITS)))
+                    behaviors.add(rng)
                     delta = rng.uniform(low=lo, high=hi)
                     rows.append((env.spec.lane_id(lane_index), s, speed, dest, delta, True))
                     points.append(point)
                     break
             else:
                 rows.append((0, 0.0, 0.0, 0, 0.0, False))
+                behaviors.add()
         lane_id, s, speed, dest, delta, placed = ([row[c] for row in rows] for c in range(6))
         f = float_dtype()
         return (jnp.asarray(lane_id, jnp.int32), jnp.asarray(np.array(s), f),
             jnp.asarray(np.array(speed), f), jnp.asarray(dest, jnp.int32),
-            jnp.asarray(np.array(delta), f), jnp.asarray(placed, bool),
+            jnp.asarray(np.array(delta), f), jnp.asarray(placed, bool), behaviors.stacked(),
         )  # fmt: skip
 
     def vehicles(self, env, params, traffic_lane, traffic_s, traffic_speed, destination, delta,
-                 placed) -> Vehicles:  # fmt: skip
+                 placed, behavior=None) -> Vehicles:  # fmt: skip
         """The vehicles of an episode from the traffic's spawn lane ids (M,), s (M,) [m],
         speeds (M,) [m/s], destination indices into `EXITS` (M,), exponents (M,) and
-        whether each was placed (M,); the placed ones first, the absent slots last."""
+        whether each was placed (M,) and every slot's traffic model (None: IDM only); the
+        placed ones first, the absent slots last."""
         f = float_dtype()
         k = env.num_agents
         agent_lane, agent_s = self.agents(env, params)
@@ -288,7 +299,7 @@ class RoundaboutGenericScenario(RoundaboutScenario):
         present = jnp.concatenate([jnp.ones(k, bool), placed])
         heading = heading_at(params.lanes.take(spawn_lane), s, env.bit_exact)
         return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta, dest,
-                              present)  # fmt: skip
+                              present, behavior)  # fmt: skip
 
 
 ROUNDABOUT_GENERIC = RoundaboutGenericScenario()

@@ -39,10 +39,11 @@ from jaxhighway.params import (
     mobil_defaults,
     network_env_config,
     target_speeds,
+    traffic_behavior_params,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
-from jaxhighway.scenarios.placement import place_vehicles
+from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype
 
@@ -120,6 +121,7 @@ class TwoWayScenario:
             duration=jnp.asarray(np.inf, f),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
+            behavior=traffic_behavior_params(cfg),
             spawn={"delta": jnp.asarray(IDM_DELTA, f)},
             policy_frequency=cfg["policy_frequency"],
             episode_step_cap=int(cfg["max_episode_steps"]),
@@ -133,7 +135,8 @@ class TwoWayScenario:
     def spawn(self, key, params, env) -> Vehicles:
         """Sample highway-env's spawn distribution (`TwoWayEnv._make_vehicles`)."""
         normal = jax.random.normal(key, (len(TRAFFIC), 2), float_dtype())
-        return self.vehicles(env, params, normal[:, 0], normal[:, 1])
+        behavior = traffic_behaviors(key, env, params)
+        return self.vehicles(env, params, normal[:, 0], normal[:, 1], behavior)
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
@@ -141,11 +144,12 @@ class TwoWayScenario:
         rng = np.random.Generator(np.random.PCG64(seed))
         draws = np.array([[rng.normal(), rng.normal()] for _ in TRAFFIC])
         f = float_dtype()
-        return (jnp.asarray(draws[:, 0], f), jnp.asarray(draws[:, 1], f))
+        return (jnp.asarray(draws[:, 0], f), jnp.asarray(draws[:, 1], f),
+                class_traffic_rows(env, params))  # fmt: skip
 
-    def vehicles(self, env, params, s_noise, speed_noise) -> Vehicles:
+    def vehicles(self, env, params, s_noise, speed_noise, behavior=None) -> Vehicles:
         """The vehicles of an episode from the traffic's standard-normal draws for s and
-        speed, (5,) each."""
+        speed, (5,) each, and every slot's traffic model (None: IDM only)."""
         f = float_dtype()
         spec, k = env.spec, env.num_agents
         ego_lane = spec.lane_id(("a", "b", 1))
@@ -165,7 +169,8 @@ class TwoWayScenario:
         lane_heading = heading_at(params.lanes.take(spawn_lane[k:]), s0, env.bit_exact)
         heading = jnp.concatenate([jnp.zeros(k, f), lane_heading.astype(f)])
         delta = jnp.broadcast_to(params.spawn["delta"], s.shape)
-        return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta)
+        return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta,
+                              behavior=behavior)  # fmt: skip
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.

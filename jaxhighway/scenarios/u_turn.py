@@ -48,11 +48,12 @@ from jaxhighway.params import (
     mobil_defaults,
     network_env_config,
     target_speeds,
+    traffic_behavior_params,
 )
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
-from jaxhighway.scenarios.placement import place_vehicles
+from jaxhighway.scenarios.placement import TrafficRows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
 from jaxhighway.utils import float_dtype, lmap
 
@@ -79,6 +80,8 @@ IDM_DELTA = 4.0  # IDMVehicle.DELTA of the traffic not randomised
 TRAFFIC = ((("a", "b", 0), 25.0, 13.5), (("a", "b", 1), 56.0, 14.5),
            (("b", "c", 1), 0.5, 4.5), (("b", "c", 0), 17.5, 5.5),
            (("c", "d", 0), 1.0, 3.5), (("c", "d", 1), 30.0, 5.5))  # fmt: skip
+# Which traffic vehicles highway-env calls `randomize_behavior` on: the first only.
+RANDOMIZED = (True, False, False, False, False, False)
 # Controlled vehicle k: (spawn lane, s [m]); the first is highway-env's ego.
 AGENT_SPOTS = ((("a", "b", 0), 0.0), (("a", "b", 1), 0.0))
 AGENT_SPEED = 16.0
@@ -105,6 +108,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 
 
 class UTurnScenario:
+    randomized_traffic = RANDOMIZED
     name = "u-turn"
     ids = ("u-turn-v0", "u-turn-v1")
     observation_types = NETWORK_OBSERVATION_TYPES
@@ -151,6 +155,7 @@ class UTurnScenario:
             duration=jnp.asarray(cfg["duration"], f),
             idm=idm_defaults(),
             mobil=mobil_defaults(),
+            behavior=traffic_behavior_params(cfg),
             spawn={"delta": jnp.asarray(IDM_DELTA, f)},
             policy_frequency=cfg["policy_frequency"],
         )
@@ -166,28 +171,33 @@ class UTurnScenario:
         normal = jax.random.normal(key_normal, (len(TRAFFIC), 2), f)
         lo, hi = params.idm.delta_range[0], params.idm.delta_range[1]
         delta = jax.random.uniform(key_delta, (), f, lo, hi)
-        return self.vehicles(env, params, normal[:, 0], normal[:, 1], delta)
+        behavior = traffic_behaviors(key, env, params)
+        return self.vehicles(env, params, normal[:, 0], normal[:, 1], delta, behavior)
 
     def seed_draws(self, env, params, seed: int) -> tuple:
         """`vehicles`'s draws (after params) of highway-env's `reset(seed=seed)`, replayed on
         the host (`normal()` for s, then for the speed, per traffic vehicle in order; the
-        first vehicle's `uniform` exponent right after its speed)."""
+        first vehicle's `randomize_behavior` right after its speed: a LinearVehicle's 3 + 2
+        `uniform`, then the `uniform` exponent)."""
         rng = np.random.Generator(np.random.PCG64(seed))
         lo, hi = (float(x) for x in np.asarray(params.idm.delta_range))
         s_noise, speed_noise, delta = [], [], None
+        behaviors = TrafficRows(env, params)
         for i in range(len(TRAFFIC)):
             s_noise.append(rng.normal())
             speed_noise.append(rng.normal())
-            if i == 0:
+            behaviors.add(rng if RANDOMIZED[i] else None)
+            if RANDOMIZED[i]:
                 delta = rng.uniform(low=lo, high=hi)
         f = float_dtype()
         return (jnp.asarray(np.array(s_noise), f),
-            jnp.asarray(np.array(speed_noise), f), jnp.asarray(delta, f),
+            jnp.asarray(np.array(speed_noise), f), jnp.asarray(delta, f), behaviors.stacked(),
         )  # fmt: skip
 
-    def vehicles(self, env, params, s_noise, speed_noise, delta) -> Vehicles:
+    def vehicles(self, env, params, s_noise, speed_noise, delta, behavior=None) -> Vehicles:
         """The vehicles of an episode from the traffic's standard-normal draws for s and
-        speed (6,) each and the first traffic vehicle's exponent ()."""
+        speed (6,) each, the first traffic vehicle's exponent () and every slot's traffic
+        model (None: IDM only)."""
         f = float_dtype()
         spec, k = env.spec, env.num_agents
         agents = AGENT_SPOTS[:k]
@@ -204,7 +214,7 @@ class UTurnScenario:
         delta = jnp.concatenate([jnp.zeros(k, f), traffic_delta])
         destination = jnp.zeros(k + len(TRAFFIC), jnp.int32)  # every route ends at "d"
         return place_vehicles(env, params, spawn_lane, s, speed, heading, speed, delta,
-                              destination)  # fmt: skip
+                              destination, behavior=behavior)  # fmt: skip
 
     def rewards(self, env, v: Vehicles, action_ids, params) -> dict:
         """highway-env's reward terms about each controlled vehicle, (K,) each.
