@@ -92,7 +92,8 @@ def _case(
             ``None``: not measured there.
         envpool_side_task: EnvPool task id for the EnvPool in the side venv
             (``--envpool-side-python``, 1.2.7), ``None``: not measured there.
-        highway_env_steps: highway-env ``env.step`` calls per repeat.
+        highway_env_steps: highway-env ``env.step`` calls per repeat (0: a setup highway-env
+            has not, not measured there).
         steps: default scan length T per num_envs (see ``default_steps``).
         default: measured when ``--cases`` is not given.
     """
@@ -121,6 +122,7 @@ def _case(
 # merge-v0 ran at ~30-40 env.step/s there. A num_envs that is not in a case's table gets
 # T = round(steps[1024] * 1024 / num_envs), clipped to [2, steps[1]] (``default_steps``).
 # Override all of them with --steps.
+EQUAL_MIXTURE = {"IDMVehicle": 1, "LinearVehicle": 1, "AggressiveVehicle": 1, "DefensiveVehicle": 1}
 MERGE_TUNING = {"highway_env_steps": 100, "steps": {1: 4000, 64: 128, 1024: 16, 4096: 4}}
 ENV_CASES: dict[str, dict[str, Any]] = {
     "highway-v0": _case(
@@ -194,14 +196,34 @@ ENV_CASES: dict[str, dict[str, Any]] = {
         config={"action": {"type": "ContinuousAction", "dynamical": True}},
         **MERGE_TUNING,
     ),
-    # The behaviour-row path (jaxhighway.behaviors) that any class but IDMVehicle takes.
-    "highway-fast-v0-linear": _case(
+    # The behaviour-row path (jaxhighway.behaviors) that any class but IDMVehicle takes:
+    # each class and the equal mixture on highway-fast-v0, two classes on the networks.
+    **{
+        f"highway-fast-v0-{name.removesuffix('Vehicle').lower()}": _case(
+            "highway-fast-v0",
+            label=f"highway-fast-v0, {name} traffic",
+            config={"other_vehicles_type": f"highway_env.vehicle.behavior.{name}"},
+            highway_env_steps=150,
+            steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
+        )
+        for name in ("LinearVehicle", "AggressiveVehicle", "DefensiveVehicle")
+    },
+    "highway-fast-v0-mixture": _case(
         "highway-fast-v0",
-        label="highway-fast-v0, LinearVehicle traffic",
-        config={"other_vehicles_type": "highway_env.vehicle.behavior.LinearVehicle"},
-        highway_env_steps=150,
+        label="highway-fast-v0, mixture of the four classes (jaxhighway only)",
+        config={"other_vehicles_mixture": EQUAL_MIXTURE},
+        highway_env_steps=0,
         steps={1: 5000, 64: 512, 1024: 32, 4096: 6},
     ),
+    **{
+        f"{env_id}-linear": _case(
+            env_id,
+            label=f"{env_id}, LinearVehicle traffic",
+            config={"other_vehicles_type": "highway_env.vehicle.behavior.LinearVehicle"},
+            **MERGE_TUNING,
+        )
+        for env_id in ("merge-v0", "roundabout-v0", "exit-v0")
+    },
 }
 CASE_LABELS = {name: spec["label"] for name, spec in ENV_CASES.items()}
 DEFAULT_CASES = [name for name, spec in ENV_CASES.items() if spec["default"]]
@@ -449,6 +471,9 @@ def bench_peers(cases: list[str], args, log, side_version: str | None) -> list[d
     peers = []
     for case in cases:
         spec = ENV_CASES[case]
+        if spec["highway_env_steps"] == 0:
+            log(f"  highway-env {CASE_LABELS[case]}: no highway-env counterpart, skipped")
+            continue
         steps = args.highway_env_steps or spec["highway_env_steps"]
         log(f"  highway-env {CASE_LABELS[case]}: {steps} env.step calls x {args.repeats}")
         t0 = time.perf_counter()

@@ -167,6 +167,42 @@ def test_linear_traffic_predicts_a_kinematic_ego_at_its_own_speed(env_id):
         H.assert_close("positions", got.vehicles.position, want.position, atol=1e-9, rtol=0)
 
 
+def test_linear_traffic_predicts_an_obstacle_behind_it():
+    """A LinearVehicle's MOBIL predicts the acceleration of whatever is behind it on the
+    candidate lane, a static obstacle too (speed 0, no target, its distance on the lane it
+    was created on): 5 m ahead of an obstacle the move is unsafe (dp = -5 m), 15 m ahead
+    it is made; the IDM would predict 0 for an obstacle and move in both. (merge-v0's
+    ramp lane is `forbidden`, so its own traffic never tries it: opened here, in both
+    simulators, as `params.lanes.forbidden` lets a user.)"""
+    from highway_env.vehicle.objects import Obstacle
+
+    decisions = []
+    with H.x64():
+        for obstacle_x in (290.0, 280.0):
+            hw = H.make_hw("merge-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR],
+                                        "policy_frequency": 15})  # fmt: skip
+            road = hw.unwrapped.road
+            road.objects[0] = Obstacle(road, np.array([obstacle_x, 8.0]))
+            ego, linear, slow, *rest = road.vehicles
+            # Slow vehicles ahead on the linear vehicle's lane and on the left one.
+            spots = [(ego, 40.0, 4.0, 22.0), (linear, 295.0, 4.0, 20.0),
+                     (slow, 305.0, 4.0, 5.0), (rest[0], 300.0, 0.0, 5.0), (rest[1], 10.0, 4.0, 15.0)]  # fmt: skip
+            for v, x, y, speed in spots:
+                H.set_vehicle(road, v, (x, y), 0.0, speed, timer=0.2)
+                v.target_lane_index, v.target_speed = v.lane_index, speed
+            linear.target_speed, linear.timer = 30.0, 1.5
+            road.network.get_lane(("b", "c", 2)).forbidden = False
+            env, params, state = from_highway_env(hw)
+            forbidden = params.lanes.forbidden.at[env.spec.lane_id(("b", "c", 2))].set(False)
+            params = params.replace(lanes=params.lanes.replace(forbidden=forbidden))
+            hw.step(1)
+            decisions.append(linear.target_lane_index)
+            _, got, *_ = env.step_env(jax.random.key(0), state, 1, params)
+            want = H.hw_state(hw).vehicles
+            H.assert_equal("target lanes", got.vehicles.target_lane_index, want.target_lane_index)
+    assert decisions == [("b", "c", 1), ("b", "c", 2)], decisions
+
+
 NETWORK_CASES = [
     ("roundabout-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
     ("merge-v0", {"other_vehicles_mixture": FOUR}, 0),
