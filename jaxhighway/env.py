@@ -3,6 +3,7 @@ Port of highway_env/envs/common/abstract.py::AbstractEnv.step/_simulate and
 highway_env/envs/highway_env.py::HighwayEnv (highway-env 1.12.1)."""
 
 import functools
+import json
 from typing import Any
 
 import jax
@@ -44,6 +45,28 @@ from jaxhighway.utils import compiler_options, float_dtype
 MAX_LISTED_PAIRS = 64
 
 
+@functools.cache
+def _shared_jits(options: tuple) -> tuple:
+    """(top-level reset, top-level step, traced reset, traced step), each jitted with the
+    env as its static first argument. Top-level calls compile with the CPU options (a
+    checked env has checked the action on the host: no device checks); XLA accepts
+    compiler options only on a top-level jit, so calls from inside a trace use plain
+    jits."""
+
+    def reset(env, key, params):
+        return env.reset_env(key, params)
+
+    def top_step(env, key, state, action, params):
+        return env._step_auto_reset(key, state, action, params, device_checks=False)
+
+    def traced_step(env, key, state, action, params):
+        return env.step_auto_reset(key, state, action, params)
+
+    top = {"static_argnums": 0, "compiler_options": dict(options)}
+    return (jax.jit(reset, **top), jax.jit(top_step, **top),
+            jax.jit(reset, static_argnums=0), jax.jit(traced_step, static_argnums=0))  # fmt: skip
+
+
 class Env:
     """What every jaxhighway env shares: gymnax's contract (`reset`/`step` jitted at top
     level with `jaxhighway.compiler_options()`, traced into the caller's transformations
@@ -62,23 +85,23 @@ class Env:
     ):
         self.env_config = config
         self.config = resolved
+        # Every config key, static ones read at trace time included (equal envs trace alike).
+        self._config_text = json.dumps(resolved, sort_keys=True, default=repr)
         self.checked = checked
         self.bit_exact = bit_exact
         self.controlled = np.asarray(config.controlled_index, np.int32)
-        # Top-level calls compile with the CPU options; XLA accepts compiler options only
-        # on a top-level jit, so calls from inside a trace use plain jits.
-        options = compiler_options()
-        self._reset = jax.jit(self.reset_env, compiler_options=options)
-        # A checked env checks top-level calls' actions on the host, before the step.
-        self._step = jax.jit(
-            functools.partial(self._step_auto_reset, device_checks=False),
-            compiler_options=options,
+        # The jitted reset/step take the env as a static argument, so that equal envs (a
+        # second `make` of the same config) share one compiled program.
+        top_reset, top_step, traced_reset, traced_step = _shared_jits(
+            tuple(sorted(compiler_options().items()))
         )
-        self._traced_reset = jax.jit(self.reset_env)
-        self._traced_step = jax.jit(self.step_auto_reset)
+        self._reset = functools.partial(top_reset, self)
+        self._step = functools.partial(top_step, self)
+        self._traced_reset = functools.partial(traced_reset, self)
+        self._traced_step = functools.partial(traced_step, self)
 
     def _key(self):
-        return (type(self), self.env_config, self.checked, self.bit_exact)
+        return (type(self), self.env_config, self._config_text, self.checked, self.bit_exact)
 
     def __hash__(self) -> int:
         # Equal configs share jit caches (`self` is a static argument).

@@ -177,3 +177,25 @@ def test_purejaxrl_shaped_training_loop_runs_on_highway_v0():
     assert np.isfinite(reward).all() and (reward >= 0).all() and (reward <= 1).all()
     again = train(jax.random.key(0))
     assert_trees_equal(again["metrics"], out["metrics"], "rerun")
+
+
+def test_equal_configs_share_one_compiled_program(fast):
+    """A second `make` of the same config (a notebook cell run again) reuses the first
+    env's compiled reset and step; any config difference, one read only while tracing
+    included, compiles its own."""
+    from jaxhighway.env import _shared_jits
+    from jaxhighway.utils import compiler_options
+
+    env, params = fast
+    top_reset, top_step, *_ = _shared_jits(tuple(sorted(compiler_options().items())))
+    obs, state = env.reset(jax.random.key(0), params)
+    env.step(jax.random.key(1), state, 1, params)
+    sizes = top_reset._cache_size(), top_step._cache_size()
+    again, params_again = jaxhighway.make("highway-fast-v0", dict(SMALL))
+    assert again == env and again is not env
+    obs2, state2 = again.reset(jax.random.key(0), params_again)
+    again.step(jax.random.key(1), state2, 1, params_again)
+    assert (top_reset._cache_size(), top_step._cache_size()) == sizes
+    assert_trees_equal(obs2, obs, "reset of the second env")
+    other, _ = jaxhighway.make("highway-fast-v0", {**SMALL, "randomize_behavior": False})
+    assert other != env

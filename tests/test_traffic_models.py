@@ -185,8 +185,8 @@ def test_linear_traffic_predicts_an_obstacle_behind_it():
             road.objects[0] = Obstacle(road, np.array([obstacle_x, 8.0]))
             ego, linear, slow, *rest = road.vehicles
             # Slow vehicles ahead on the linear vehicle's lane and on the left one.
-            spots = [(ego, 40.0, 4.0, 22.0), (linear, 295.0, 4.0, 20.0),
-                     (slow, 305.0, 4.0, 5.0), (rest[0], 300.0, 0.0, 5.0), (rest[1], 10.0, 4.0, 15.0)]  # fmt: skip
+            spots = [(ego, 40.0, 4.0, 22.0), (linear, 295.0, 4.0, 20.0), (slow, 305.0, 4.0, 5.0),
+                     (rest[0], 300.0, 0.0, 5.0), (rest[1], 10.0, 4.0, 15.0)]  # fmt: skip
             for v, x, y, speed in spots:
                 H.set_vehicle(road, v, (x, y), 0.0, speed, timer=0.2)
                 v.target_lane_index, v.target_speed = v.lane_index, speed
