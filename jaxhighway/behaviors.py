@@ -79,8 +79,9 @@ class BehaviorParams:
             class rows (`acceleration`, `steering`), which tells Aggressive from
             Defensive drivers.
 
-    IDM vehicles take `EnvParams.idm` and `EnvParams.mobil`, as on roads without mixed
-    traffic.
+    IDM vehicles take `EnvParams.idm` and `EnvParams.mobil`; on a road with mixed
+    traffic their time gap and MOBIL gain are copied into their behaviour rows at reset
+    (`Behavior`), so change `state.vehicles.behavior` to change them mid-episode.
     """
 
     mixture: Array

@@ -258,7 +258,8 @@ def _check_replayable(env) -> None:
     choice = env.config.get("randomize_behavior")
     if choice is None:
         return
-    own = np.asarray(getattr(getattr(env, "scenario", None), "randomized_traffic", True))
+    # highway-v0 randomises every traffic vehicle; a network scenario says which.
+    own = np.asarray(True if isinstance(env, HighwayEnv) else env.scenario.randomized_traffic)
     if not np.all(own == choice):
         which = "every" if np.all(own) else "no" if not np.any(own) else "only some"
         raise ValueError(

@@ -267,9 +267,15 @@ def test_network_spawn_randomizes_as_the_scenario_does():
         if choice is not None:
             with pytest.raises(ValueError, match="randomize_behavior"):
                 jaxhighway.reset_from_highway_seed(env, params, 0)
-    env, params = jaxhighway.make("roundabout-v0", {"other_vehicles_type": "LinearVehicle",
-                                                   "randomize_behavior": True})  # fmt: skip
-    jaxhighway.reset_from_highway_seed(env, params, 0)  # highway-env's own choice there
+    # highway-env's own choices there: every vehicle on the roundabout, none on merge-v0.
+    for env_id, choice in (("roundabout-v0", True), ("merge-v0", False)):
+        env, params = jaxhighway.make(env_id, {"other_vehicles_type": "LinearVehicle",
+                                               "randomize_behavior": choice})  # fmt: skip
+        jaxhighway.reset_from_highway_seed(env, params, 0)
+        with pytest.raises(ValueError, match="randomize_behavior"):
+            env, params = jaxhighway.make(env_id, {"other_vehicles_type": "LinearVehicle",
+                                                   "randomize_behavior": not choice})  # fmt: skip
+            jaxhighway.reset_from_highway_seed(env, params, 0)
 
 
 def test_mixture_is_a_param():

@@ -101,6 +101,7 @@ def spawn_offset(spacing, speed, lanes_count: int):
 
 
 class ExitScenario:
+    randomized_traffic = False  # highway-env keeps the class constants
     name = "exit"
     ids = ("exit-v0", "exit-v1")
     observation_types = ("ExitObservation", *NETWORK_OBSERVATION_TYPES)

@@ -122,6 +122,7 @@ def make_road() -> tuple[RoadNetwork, list[np.ndarray]]:
 
 class MergeScenario:
     name = "merge"
+    randomized_traffic = False  # highway-env keeps the class constants
     observation_types = NETWORK_OBSERVATION_TYPES
     action_types = VEHICLE_ACTION_TYPES
     ids = ("merge-v0", "merge-v1")

@@ -98,7 +98,7 @@ def randomized_slots(env) -> np.ndarray:
     (True) or none (False)."""
     n, k = env.env_config.num_vehicles, env.num_agents
     choice = env.config.get("randomize_behavior")
-    own = getattr(env.scenario, "randomized_traffic", False)
+    own = env.scenario.randomized_traffic
     traffic = np.broadcast_to(np.asarray(own if choice is None else choice, bool), (n - k,))
     return np.concatenate([np.zeros(k, bool), traffic])
 

@@ -78,6 +78,7 @@ def make_road(length: float = LENGTH) -> RoadNetwork:
 
 
 class TwoWayScenario:
+    randomized_traffic = False  # highway-env keeps the class constants
     name = "two-way"
     ids = ("two-way-v0",)
     observation_types = NETWORK_OBSERVATION_TYPES
