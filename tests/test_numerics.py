@@ -97,4 +97,3 @@ def test_bit_exact_refused_with_fma_contraction(x64):
         pytest.skip("this process runs XLA without FMA contraction (XLA_FLAGS or CPU)")
     with pytest.raises(ValueError, match="XLA_FLAGS=--xla_cpu_max_isa=AVX"):
         jaxhighway.make("highway-v0", bit_exact=True)
-

@@ -111,11 +111,14 @@ def test_seeded_reset_replays_randomize_behavior(vtype):
 
 @pytest.mark.parametrize(
     "env_id, config, seed",
-    H.slow_except([
-        ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
-        ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 1),
-        ("highway-v0", {"other_vehicles_mixture": FOUR, "duration": 15}, 2),
-    ], {0, 1}),
+    H.slow_except(
+        [
+            ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.LINEAR]}, 0),
+            ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 1),
+            ("highway-v0", {"other_vehicles_mixture": FOUR, "duration": 15}, 2),
+        ],
+        {0, 1},
+    ),
 )
 def test_lockstep_episodes(env_id, config, seed):
     """Whole episodes with traffic against highway-env, float64 default mode: within
@@ -227,12 +230,18 @@ def test_network_lockstep_episodes(env_id, config, seed):
 
 @pytest.mark.parametrize(
     "env_id, config",
-    H.slow_except([
-        ("roundabout-v0", {}),  # every traffic vehicle randomised
-        ("u-turn-v0", {}),  # the first one only
-        ("merge-generic-v1", {}),  # none (class constants)
-        ("roundabout-generic-v0", {"roundabout_lanes": 1, "vehicles_count": 25}),  # absent slots
-    ], {0, 1}),
+    H.slow_except(
+        [
+            ("roundabout-v0", {}),  # every traffic vehicle randomised
+            ("u-turn-v0", {}),  # the first one only
+            ("merge-generic-v1", {}),  # none (class constants)
+            (
+                "roundabout-generic-v0",
+                {"roundabout_lanes": 1, "vehicles_count": 25},
+            ),  # absent slots
+        ],
+        {0, 1},
+    ),
 )
 def test_network_seeded_reset_replays_randomize_behavior(env_id, config):
     """`reset_from_highway_seed` on the networks draws a LinearVehicle's parameters where
