@@ -203,9 +203,11 @@ def test_checked_env_accepts_integer_actions(checked, action):
 def test_checked_env_compiles_one_step_for_every_integer_action_kind():
     env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 2}, checked=True)
     _, state = env.reset(jax.random.key(0), params)
+    env.step(jax.random.key(1), state, 0, params)
+    compiled = env._step.func._cache_size()  # shared by equal envs: count from here
     for action in (np.asarray([4]), np.int64(2), 3.0, True, 1):
         env.step(jax.random.key(1), state, action, params)
-    assert env._step._cache_size() == 1
+    assert env._step.func._cache_size() == compiled
 
 
 def test_bad_values_act_as_idle_under_jit_never_nan():
@@ -245,12 +247,12 @@ def test_params_replace_keeps_dtype_and_does_not_retrace():
     env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 2})
     _, state = env.reset(jax.random.key(0), params)
     env.step(jax.random.key(0), state, 1, params)
-    before = env._step._cache_size()
+    before = env._step.func._cache_size()
     for duration in (10.0, 12, np.float64(14.5)):
         p = params.replace(duration=duration)
         assert p.duration.dtype == params.duration.dtype
         env.step(jax.random.key(0), state, 1, p)
-    assert env._step._cache_size() == before
+    assert env._step.func._cache_size() == before
     assert int(params.replace(duration=10.0).max_steps_in_episode) == 10
 
 

@@ -90,7 +90,7 @@ def test_edge_values_that_are_valid():
         obs, state = jax.jit(env.reset_env)(jax.random.key(0), params)
         assert np.isfinite(np.asarray(obs)).all(), cfg
     env, params = jaxhighway.make("highway-fast-v0", {"vehicles_count": 0})
-    public = [env._step, env._reset]
+    public = [env._step.func, env._reset.func]  # the jits equal envs share
     before = [fn._cache_size() for fn in public]
     for i in range(3):
         p = params.replace(duration=jnp.asarray(5.0 + i, params.duration.dtype))

@@ -31,17 +31,10 @@ import numpy as np
 
 from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaults
+from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
-from jaxhighway.params import (
-    action_config,
-    idm_defaults,
-    mobil_defaults,
-    network_env_config,
-    target_speeds,
-    traffic_behavior_params,
-)
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
@@ -147,17 +140,13 @@ class ExitScenario:
             reward_weights={name: scalar(cfg.get(name, 0)) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(cfg["duration"]),
-            idm=idm_defaults(),
-            mobil=mobil_defaults(),
-            behavior=traffic_behavior_params(cfg),
             spawn={
                 "ego_spacing": scalar(cfg["ego_spacing"]),
                 "vehicles_density": scalar(cfg["vehicles_density"]),
                 "delta": scalar(4.0),  # IDMVehicle.DELTA (exit-v0 does not randomise it)
             },
-            policy_frequency=cfg["policy_frequency"],
+            **network_params_fields(cfg),
         )
         env = NetworkEnv(self, env_config, cfg, spec, checked, bit_exact,
                          route_table(spec, (DESTINATION,)), traffic_lane_changes=False)  # fmt: skip

@@ -133,8 +133,8 @@ class HighwayScenario:
         validate_highway(cfg)
 
     def build(self, env_id: str, cfg: dict, checked: bool, bit_exact: bool):
+        from jaxhighway.config_params import build
         from jaxhighway.env import HighwayEnv
-        from jaxhighway.params import build
 
         env_config, params = build(env_id, cfg)
         return HighwayEnv(env_config, cfg, checked=checked, bit_exact=bit_exact), params

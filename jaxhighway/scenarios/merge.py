@@ -24,6 +24,7 @@ import numpy as np
 
 from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int
+from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.network import (
     CONTINUOUS_LINE,
     DEFAULT_WIDTH,
@@ -35,14 +36,6 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
-from jaxhighway.params import (
-    action_config,
-    idm_defaults,
-    mobil_defaults,
-    network_env_config,
-    target_speeds,
-    traffic_behavior_params,
-)
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
 from jaxhighway.types import Vehicles
@@ -173,14 +166,10 @@ class MergeScenario:
             reward_weights={name: scalar(cfg[name]) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(True),
-            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(np.inf),
-            idm=idm_defaults(),
-            mobil=mobil_defaults(),
-            behavior=traffic_behavior_params(cfg),
             spawn=self.spawn_params(cfg, f),
-            policy_frequency=cfg["policy_frequency"],
             episode_step_cap=self.EPISODE_STEP_CAP,
+            **network_params_fields(cfg),
         )
         env = NetworkEnv(self, env_config, cfg, spec, checked=checked, bit_exact=bit_exact)
         return env, params

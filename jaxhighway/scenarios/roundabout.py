@@ -28,6 +28,7 @@ import numpy as np
 
 from jaxhighway.action_config import DISCRETE_META_DEFAULTS, VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _is_int, _real
+from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.controller import speed_to_index
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import (
@@ -41,14 +42,6 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
-from jaxhighway.params import (
-    action_config,
-    idm_defaults,
-    mobil_defaults,
-    network_env_config,
-    target_speeds,
-    traffic_behavior_params,
-)
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
@@ -198,13 +191,9 @@ class RoundaboutScenario:
             reward_weights=weights,
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=scalar(cfg["duration"]),
-            idm=idm_defaults(),
-            mobil=mobil_defaults(),
-            behavior=traffic_behavior_params(cfg),
             spawn=self.spawn_params(cfg, f),
-            policy_frequency=cfg["policy_frequency"],
+            **network_params_fields(cfg),
         )
         routes = route_table(spec, self.destinations)
         env = NetworkEnv(self, env_config, cfg, spec, checked, bit_exact, routes)

@@ -28,19 +28,12 @@ import numpy as np
 
 from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _int
+from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, RoadNetwork
 from jaxhighway.network import StraightLane as Straight
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
-from jaxhighway.params import (
-    action_config,
-    idm_defaults,
-    mobil_defaults,
-    network_env_config,
-    target_speeds,
-    traffic_behavior_params,
-)
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
 from jaxhighway.scenarios.placement import class_traffic_rows, place_vehicles, traffic_behaviors
@@ -118,15 +111,11 @@ class TwoWayScenario:
             reward_weights={name: jnp.asarray(cfg[name], f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray([0.0, 1.0], f),  # unused: the reward uses the index
             normalize_reward=jnp.asarray(False),
-            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=jnp.asarray(np.inf, f),
-            idm=idm_defaults(),
-            mobil=mobil_defaults(),
-            behavior=traffic_behavior_params(cfg),
             spawn={"delta": jnp.asarray(IDM_DELTA, f)},
-            policy_frequency=cfg["policy_frequency"],
             episode_step_cap=int(cfg["max_episode_steps"]),
             truncate_at_step_cap=True,
+            **network_params_fields(cfg),
         )
         env = NetworkEnv(self, env_config, cfg, spec, checked, bit_exact,
                          traffic_lane_changes=False)  # fmt: skip

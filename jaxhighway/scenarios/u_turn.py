@@ -29,6 +29,7 @@ import numpy as np
 
 from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, HIGHWAY_DEFAULTS, _fail, _int, _real
+from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import (
     CONTINUOUS,
@@ -42,14 +43,6 @@ from jaxhighway.network import (
 )
 from jaxhighway.network_traffic import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
-from jaxhighway.params import (
-    action_config,
-    idm_defaults,
-    mobil_defaults,
-    network_env_config,
-    target_speeds,
-    traffic_behavior_params,
-)
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
@@ -151,13 +144,9 @@ class UTurnScenario:
             reward_weights={name: jnp.asarray(cfg.get(name, 0), f) for name in REWARD_TERMS},
             reward_speed_range=jnp.asarray(cfg["reward_speed_range"], f),
             normalize_reward=jnp.asarray(bool(cfg["normalize_reward"])),
-            target_speeds=jnp.asarray(target_speeds(action_config(cfg)), f),
             duration=jnp.asarray(cfg["duration"], f),
-            idm=idm_defaults(),
-            mobil=mobil_defaults(),
-            behavior=traffic_behavior_params(cfg),
             spawn={"delta": jnp.asarray(IDM_DELTA, f)},
-            policy_frequency=cfg["policy_frequency"],
+            **network_params_fields(cfg),
         )
         routes = route_table(spec, self.destinations)
         env = NetworkEnv(self, env_config, cfg, spec, checked, bit_exact, routes)
