@@ -7,10 +7,16 @@ import jax.numpy as jnp
 import numpy as np
 from jax import Array
 
-from jaxhighway.constants import DIAGONAL
+from jaxhighway.constants import DIAGONAL, OBSTACLE_SIZE
 from jaxhighway.numerics import dot2
 from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
 from jaxhighway.types import Vehicles
+
+# SAT tests per pass where only the pairs that pass the pre-check are tested
+# (`tests_where_tested`). Most frames of the road networks and of highway-fast-v0 have 0-2
+# such pairs per env, exit-v0's queues ~5; 2 to 8 per pass ran as fast on exit-v0.
+MAX_PAIR_TESTS = 2
+OBSTACLE_DIAGONAL = float(np.sqrt(OBSTACLE_SIZE**2 + OBSTACLE_SIZE**2))
 
 
 def first_pairs(tested: Array, max_pairs: int) -> tuple[Array, Array, Array]:
@@ -301,9 +307,56 @@ def handle_listed_collisions(
     return _apply_outcome(v, _pair_outcome(n, i, j, inter, will, trans))
 
 
+def tests_where_tested(tests, tested: Array, max_tests: int) -> tuple[Array, Array, Array]:
+    """The separating-axis `tests` of the set entries of `tested` only, `max_tests` per
+    pass of a while loop that runs as many passes as the entries need (none without one).
+
+    highway-env's pre-check rejects almost every pair of a frame, and a rejected pair has
+    no effect: testing only the pairs that pass it, a few at a time, costs a few tests per
+    frame instead of one per pair. Under `vmap` the loop runs as many passes as the env
+    of the batch that needs the most. The results go back to their entries by a scatter
+    (a (K, P) selection instead was up to 25x slower per pass, by shape, on XLA:CPU).
+
+    Args:
+        tests: function of (max_tests,) int32 entry indices to (intersecting (K,),
+            will_intersect (K,), translation (K, 2)).
+        tested: (P,) bool, the entries to test.
+        max_tests: static number of entries per pass.
+
+    Returns:
+        (intersecting (P,), will_intersect (P,), translation (P, 2)): False, False and 0
+        where an entry is not tested.
+    """
+    num = tested.shape[0]
+    rank = jnp.cumsum(tested.astype(jnp.int32)) - 1  # (P,)
+    total = rank[-1] + 1
+    q = jnp.arange(max_tests, dtype=jnp.int32)
+
+    def body(carry):
+        first, inter, will, trans = carry
+        mine = tested[None, :] & (rank[None, :] == first + q[:, None])  # (K, P)
+        index = jnp.argmax(mine, axis=1).astype(jnp.int32)
+        index = jnp.where(jnp.any(mine, axis=1), index, num)  # num: dropped
+        k_inter, k_will, k_trans = tests(jnp.minimum(index, num - 1))
+        inter = inter.at[index].set(k_inter, mode="drop")
+        will = will.at[index].set(k_will, mode="drop")
+        trans = trans.at[index].set(k_trans, mode="drop")
+        return first + max_tests, inter, will, trans
+
+    def cond(carry):
+        return carry[0] < total
+
+    dtype = jax.eval_shape(tests, q)[2].dtype
+    init = (jnp.zeros((), jnp.int32), jnp.zeros(num, bool), jnp.zeros(num, bool),
+            jnp.zeros((num, 2), dtype))  # fmt: skip
+    _, inter, will, trans = jax.lax.while_loop(cond, body, init)
+    return inter, will, trans
+
+
 def _tested_pairs(v: Vehicles, pairs, dt: float, exact: bool, direction: Array | None):
     """(intersecting, will_intersect, translation) of static pairs (i < j), masked by
-    `check_collisions`, highway-env's pre-check and the vehicles' presence."""
+    `check_collisions`, highway-env's pre-check and the vehicles' presence; only the
+    pairs that pass are SAT-tested (`tests_where_tested`)."""
     direction = v.direction if direction is None else direction
     i, j = jnp.asarray(pairs[0]), jnp.asarray(pairs[1])
     delta = v.position[j] - v.position[i]
@@ -311,8 +364,9 @@ def _tested_pairs(v: Vehicles, pairs, dt: float, exact: bool, direction: Array |
     tested = (v.check_collisions[i] | v.check_collisions[j]) & _pre_check(dist, v.speed[i], dt)
     if v.present is not None:
         tested = tested & v.present[i] & v.present[j]
-    inter, will, trans = _pair_tests(v, direction, dt, i, j, exact)
-    return inter & tested, will & tested, trans
+    return tests_where_tested(
+        lambda k: _pair_tests(v, direction, dt, i[k], j[k], exact), tested, MAX_PAIR_TESTS
+    )
 
 
 @jax.named_scope("collisions.handle_all_pairs")
@@ -353,3 +407,51 @@ def handle_all_pairs(
         impact=jnp.where(has[:, None], impact, v.impact),
         has_impact=v.has_impact | has,
     )
+
+
+@jax.named_scope("collisions.handle_obstacle_collisions")
+def handle_obstacle_collisions(v: Vehicles, obstacles, dt: float, direction: Array, exact: bool):
+    """Collisions of every vehicle with every static obstacle (`network_neighbours.Obstacles`),
+    after the vehicle pairs: a vehicle that will intersect an obstacle gets the whole
+    translation as its impact (overriding a vehicle pair's), and both crash when they
+    intersect. Only the (vehicle, obstacle) pairs that pass the pre-check are SAT-tested.
+
+    Source: highway_env/road/road.py::Road.step, vehicle/objects.py::
+    RoadObject.handle_collisions
+    """
+    m = obstacles.position.shape[0]
+    if m == 0:
+        return v
+    n = v.speed.shape[0]
+    f = v.speed.dtype
+    position = obstacles.position.astype(f)
+    heading = obstacles.heading.astype(f)
+    delta = position[None, :, :] - v.position[:, None, :]  # (N, M, 2)
+    dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
+    tested = ~(dist > (DIAGONAL + OBSTACLE_DIAGONAL) / 2 + v.speed[:, None] * dt)
+    if v.present is not None:
+        tested = tested & v.present[:, None]
+    displacement = v.speed[:, None] * direction * dt  # (N, 2)
+
+    def tests(k):  # entries k = i * M + obstacle
+        i, o = k // m, k % m
+        if exact:
+            corners = rect_corners(v.position[i], v.heading[i], exact)
+            obstacle = rect_corners(position[o], heading[o], exact, OBSTACLE_SIZE, OBSTACLE_SIZE)
+            return polygons_intersecting(
+                corners, obstacle, displacement[i], jnp.zeros_like(displacement[i]), exact
+            )
+        obstacle_direction = jnp.stack([jnp.cos(heading[o]), jnp.sin(heading[o])], -1)
+        return rectangles_intersecting(
+            v.position[i], direction[i], position[o], obstacle_direction, displacement[i],
+            jnp.zeros_like(displacement[i]), (OBSTACLE_SIZE, OBSTACLE_SIZE),
+        )  # fmt: skip
+
+    inter, will, trans = tests_where_tested(tests, tested.reshape(-1), MAX_PAIR_TESTS)
+    inter, will, trans = inter.reshape(n, m), will.reshape(n, m), trans.reshape(n, m, 2)
+    crashed, impact, has_impact = v.crashed, v.impact, v.has_impact
+    for k in range(m):  # in road.objects order: the last obstacle's impact wins
+        crashed = crashed | inter[:, k]
+        impact = jnp.where(will[:, k, None], trans[:, k], impact)
+        has_impact = has_impact | will[:, k]
+    return v.replace(crashed=crashed, impact=impact, has_impact=has_impact)

@@ -100,7 +100,7 @@ def observe_lidar(
         cells: sectors; maximum_range: [m].
         normalize: divide by maximum_range.
         exact: NumPy's rounding of arctan2, the dot products and the corner rotation.
-        obstacles: the road's static obstacles (`network_traffic.Obstacles`), or None.
+        obstacles: the road's static obstacles (`network_neighbours.Obstacles`), or None.
 
     Source: highway_env/envs/common/observation.py::LidarObservation.trace
     """

@@ -8,14 +8,12 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 from flax import struct
 from jax import Array
 
 from jaxhighway import network_observation
 from jaxhighway.bicycle import step_bicycles
-from jaxhighway.collisions import handle_all_pairs
-from jaxhighway.constants import DIAGONAL, OBSTACLE_SIZE
+from jaxhighway.collisions import handle_all_pairs, handle_obstacle_collisions
 from jaxhighway.continuous_actions import (
     as_kinematic_controlled,
     commanded,
@@ -32,8 +30,8 @@ from jaxhighway.lanes import (
     on_lane,
 )
 from jaxhighway.network import RoadSpec
-from jaxhighway.network_traffic import Obstacles, act, apply_meta_action
-from jaxhighway.numerics import dot2
+from jaxhighway.network_neighbours import Obstacles
+from jaxhighway.network_traffic import act, apply_meta_action
 from jaxhighway.params import (
     EnvConfig,
     IDMParams,
@@ -44,15 +42,12 @@ from jaxhighway.params import (
 )
 from jaxhighway.road_following import topology
 from jaxhighway.routes import RouteTable
-from jaxhighway.sat import polygons_intersecting, rect_corners, rectangles_intersecting
 from jaxhighway.time_to_collision import (
     connected_road_layers,
     roads_leaving_end,
 )
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
-
-OBSTACLE_DIAGONAL = float(np.sqrt(OBSTACLE_SIZE**2 + OBSTACLE_SIZE**2))
 
 
 @struct.dataclass
@@ -119,52 +114,6 @@ def is_on_road(lanes: LaneTable, position: Array, lane: Array, exact: bool = Fal
     rows = lanes.take(lane)
     s, r = local_coordinates(rows, position, exact)
     return on_lane(rows, s, r)
-
-
-def handle_obstacle_collisions(
-    v: Vehicles, obstacles: Obstacles, dt: float, direction: Array, exact: bool
-) -> Vehicles:
-    """Collisions of every vehicle with every obstacle, after the vehicle pairs: a
-    vehicle that will intersect an obstacle gets the whole translation as its impact
-    (overriding a vehicle pair's), and both crash when they intersect.
-
-    Source: highway_env/road/road.py::Road.step, vehicle/objects.py::
-    RoadObject.handle_collisions
-    """
-    m = obstacles.position.shape[0]
-    if m == 0:
-        return v
-    f = v.speed.dtype
-    position = obstacles.position.astype(f)
-    delta = position[None, :, :] - v.position[:, None, :]  # (N, M, 2)
-    dist = jnp.sqrt(dot2(delta[..., 0], delta[..., 1], delta[..., 0], delta[..., 1], exact))
-    tested = ~(dist > (DIAGONAL + OBSTACLE_DIAGONAL) / 2 + v.speed[:, None] * dt)
-    n = v.speed.shape[0]
-    displacement = jnp.broadcast_to((v.speed[:, None] * direction * dt)[:, None], (n, m, 2))
-    heading = obstacles.heading.astype(f)
-    if exact:
-        corners = jnp.broadcast_to(rect_corners(v.position, v.heading, exact)[:, None],
-                                   (n, m, 4, 2))  # fmt: skip
-        obstacle_corners = rect_corners(position, heading, exact, OBSTACLE_SIZE, OBSTACLE_SIZE)
-        obstacle_corners = jnp.broadcast_to(obstacle_corners[None], (n, m, 4, 2))
-        inter, will, trans = polygons_intersecting(
-            corners, obstacle_corners, displacement, jnp.zeros_like(displacement), exact
-        )
-    else:
-        obstacle_direction = jnp.stack([jnp.cos(heading), jnp.sin(heading)], -1)
-        inter, will, trans = rectangles_intersecting(
-            v.position[:, None], direction[:, None], position[None], obstacle_direction[None],
-            displacement, jnp.zeros_like(displacement), (OBSTACLE_SIZE, OBSTACLE_SIZE),
-        )  # fmt: skip
-    if v.present is not None:
-        tested = tested & v.present[:, None]
-    inter, will = inter & tested, will & tested
-    crashed, impact, has_impact = v.crashed, v.impact, v.has_impact
-    for k in range(m):  # in road.objects order: the last obstacle's impact wins
-        crashed = crashed | inter[:, k]
-        impact = jnp.where(will[:, k, None], trans[:, k], impact)
-        has_impact = has_impact | will[:, k]
-    return v.replace(crashed=crashed, impact=impact, has_impact=has_impact)
 
 
 class NetworkEnv(Env):

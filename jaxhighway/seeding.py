@@ -43,10 +43,10 @@ from jaxhighway.behaviors import IDM, class_id, host_behavior_row, stack_rows
 from jaxhighway.config_params import target_speeds as config_target_speeds
 from jaxhighway.constants import LANE_WIDTH
 from jaxhighway.continuous_actions import as_kinematic_controlled
-from jaxhighway.env import HighwayEnv
 from jaxhighway.numerics import O0_COMPILER_OPTIONS
 from jaxhighway.params import EnvParams, near_split
 from jaxhighway.scenarios.highway import spawn_layout
+from jaxhighway.straight_road_env import HighwayEnv
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 

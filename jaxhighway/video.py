@@ -32,9 +32,10 @@ import numpy as np
 from jax import Array
 
 from jaxhighway.constants import IDLE
-from jaxhighway.env import Env, HighwayEnv
+from jaxhighway.env import Env
 from jaxhighway.network_env import NetworkEnv
 from jaxhighway.render import make_camera, render
+from jaxhighway.straight_road_env import HighwayEnv
 from jaxhighway.utils import compiler_options
 
 Policy = Callable[[Array, Array], Array]

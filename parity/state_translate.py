@@ -9,10 +9,10 @@ import numpy as np
 import jaxhighway
 from jaxhighway.behaviors import IDM, Behavior, class_id, stack_rows
 from jaxhighway.bicycle import BicycleState
-from jaxhighway.env import HighwayEnv
 from jaxhighway.params import EnvParams
 from jaxhighway.routes import Route, route_from_lists
 from jaxhighway.scenarios.placement import with_absent_slots
+from jaxhighway.straight_road_env import HighwayEnv
 from jaxhighway.types import EnvState, Vehicles
 from jaxhighway.utils import float_dtype
 

@@ -6,7 +6,7 @@ from typing import Any
 
 import jax
 
-from jaxhighway.env import HighwayEnv
+from jaxhighway.straight_road_env import HighwayEnv
 from jaxhighway.utils import compiler_options
 
 IDLE = 1  # DiscreteMetaAction id of IDLE

@@ -24,7 +24,7 @@ from gymnasium.vector.utils import batch_space
 
 import jaxhighway
 from jaxhighway.adapters._common import jitted
-from jaxhighway.env import HighwayEnv
+from jaxhighway.straight_road_env import HighwayEnv
 from jaxhighway.utils import compiler_options
 
 

@@ -33,7 +33,7 @@ from jaxhighway.action_config import VEHICLE_ACTION_TYPES
 from jaxhighway.config import EXTRA_DEFAULTS, _fail, _int, _real, highway_defaults
 from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.network import DEFAULT_WIDTH, CircularLane, RoadNetwork, straight_road_network
-from jaxhighway.network_traffic import Obstacles
+from jaxhighway.network_neighbours import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table

@@ -134,7 +134,7 @@ class HighwayScenario:
 
     def build(self, env_id: str, cfg: dict, checked: bool, bit_exact: bool):
         from jaxhighway.config_params import build
-        from jaxhighway.env import HighwayEnv
+        from jaxhighway.straight_road_env import HighwayEnv
 
         env_config, params = build(env_id, cfg)
         return HighwayEnv(env_config, cfg, checked=checked, bit_exact=bit_exact), params

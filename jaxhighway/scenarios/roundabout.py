@@ -40,7 +40,7 @@ from jaxhighway.network import (
     SineLane,
     StraightLane,
 )
-from jaxhighway.network_traffic import Obstacles
+from jaxhighway.network_neighbours import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.routes import route_table

@@ -32,7 +32,7 @@ from jaxhighway.config_params import network_env_config, network_params_fields
 from jaxhighway.lanes import heading_at
 from jaxhighway.network import CONTINUOUS_LINE, DEFAULT_WIDTH, NONE, STRIPED, RoadNetwork
 from jaxhighway.network import StraightLane as Straight
-from jaxhighway.network_traffic import Obstacles
+from jaxhighway.network_neighbours import Obstacles
 from jaxhighway.observation_config import NETWORK_OBSERVATION_TYPES
 from jaxhighway.rewards import weighted_sum
 from jaxhighway.scenarios.merge import ABSTRACT_KEYS
