@@ -13,7 +13,6 @@ from jax import Array
 
 from jaxhighway import network_observation
 from jaxhighway.bicycle import step_bicycles
-from jaxhighway.collisions import handle_all_pairs, handle_obstacle_collisions
 from jaxhighway.continuous_actions import (
     as_kinematic_controlled,
     commanded,
@@ -30,6 +29,7 @@ from jaxhighway.lanes import (
     on_lane,
 )
 from jaxhighway.network import RoadSpec
+from jaxhighway.network_collisions import handle_all_pairs, handle_obstacle_collisions
 from jaxhighway.network_neighbours import Obstacles
 from jaxhighway.network_traffic import act, apply_meta_action
 from jaxhighway.params import (

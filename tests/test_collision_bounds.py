@@ -117,7 +117,7 @@ def test_only_passing_pairs_are_tested_and_their_outcome_is_highway_envs(exact):
     whose XLA does not contract multiply-adds, `numerics.BIT_EXACT_XLA_FLAG`)."""
     import jax.numpy as jnp
 
-    from jaxhighway import collisions, numerics
+    from jaxhighway import collisions, network_collisions, numerics
     from jaxhighway.network_neighbours import Obstacles
 
     num_envs, n, dt = 6, 7, 1 / 15
@@ -139,8 +139,8 @@ def test_only_passing_pairs_are_tested_and_their_outcome_is_highway_envs(exact):
                      target_lane_index=zeros, target_speed=s, speed_index=zeros, timer=s * 0,
                      delta=s * 0, crashed=no, impact=p * 0, has_impact=no,
                      check_collisions=~no, is_controlled=no)  # fmt: skip
-        pairs = collisions._tested_pairs(v, (i, j), dt, exact, d)
-        with_obstacles = collisions.handle_obstacle_collisions(
+        pairs = collisions.tested_pairs(v, (i, j), dt, exact, d)
+        with_obstacles = network_collisions.handle_obstacle_collisions(
             v, obstacle, dt, d, exact,
         )  # fmt: skip
         return pairs, with_obstacles
