@@ -82,7 +82,7 @@ def _lockstep(config, policy, seed, max_steps=None):
 
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parity
-@pytest.mark.parametrize(("config", "policy"), slow_except(LOCKSTEP, {1, 2, 3}))
+@pytest.mark.parametrize(("config", "policy"), slow_except(LOCKSTEP, {2}))
 def test_lockstep_parity_with_highway_env(config, policy):
     # whole episodes: the -m slow test below and python -m parity
     _lockstep(config, policy, 0, max_steps=QUICK_STEPS)
@@ -184,7 +184,7 @@ NETWORK_LOCKSTEP = slow_except([
     ("exit-v0", {**jaxhighway.multi_agent_config(2, None, "exit-v0"),
                  "action": {"type": "MultiAgentAction",
                             "action_config": {"type": "ContinuousAction"}}}),
-], {0, 1})  # fmt: skip
+], {0})  # fmt: skip
 
 
 @pytest.mark.usefixtures("x64")
@@ -228,7 +228,7 @@ def _bicycle_lockstep(env_id, config, seed, max_steps):
 
 @pytest.mark.usefixtures("x64")
 @pytest.mark.parity
-@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP[:2])
+@pytest.mark.parametrize(("env_id", "config", "seed"), DYNAMICAL_LOCKSTEP[:1])
 def test_bicycle_vehicle_lockstep_parity(env_id, config, seed):
     _bicycle_lockstep(env_id, config, seed, QUICK_STEPS)
 

@@ -7,10 +7,14 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 
 
+# The default suite's time budget: its pieces (IPPO, metrics, evaluation, highway-env
+# rollouts) are tested there; the script end to end runs with -m slow.
+@pytest.mark.slow
 def test_cross_evaluate_script_smoke(tmp_path):
     run_dir = tmp_path / "run"
     cmd = [sys.executable, str(REPO / "examples" / "cross_evaluate.py"), "--run-dir",

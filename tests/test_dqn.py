@@ -180,6 +180,9 @@ def test_checkpoint_round_trips_to_same_actions(tiny_train, tmp_path):
         np.testing.assert_array_equal(act(p, obs, key, 0), act(q, obs, key, 0))
 
 
+# The default suite's time budget: train_ippo.py's smoke covers the scripts' shared run
+# directory, logging and evaluation; DQN's training itself is tested above.
+@pytest.mark.slow
 def test_train_script_smoke(tmp_path):
     run_dir = tmp_path / "run"
     cmd = [sys.executable, str(REPO / "examples" / "train_dqn.py"), "--run-dir", str(run_dir),

@@ -43,7 +43,7 @@ def test_road_is_highway_envs():
             ("exit-v1", {}, "lanes", range(1)),
             ("exit-v0", jaxhighway.multi_agent_config(3, None, "exit-v0"), "random", range(1)),
         ],
-        {0, 2},
+        {2},
     ),
 )
 def test_lockstep_with_highway_env(x64, env_id, config, policy, seeds):

@@ -59,7 +59,7 @@ def test_road_is_highway_envs(env_id, dense):
             # bit-exact mode's: tests/bit_exact_checks.py)
             ("roundabout-generic-v1", DENSE["roundabout-generic-v0"], "random", 1),
         ],
-        {0, 2},
+        {2},
     ),
 )
 def test_lockstep_with_highway_env(x64, env_id, config, policy, seed):

@@ -82,7 +82,7 @@ def test_next_lane_follows_and_pops_the_route_as_highway_env(x64):
 
 @pytest.mark.parametrize(
     ("env_id", "policy", "seeds"),
-    [("roundabout-v0", "lanes", range(1)), ("roundabout-v1", "idle", range(1))],
+    H.slow_except([("roundabout-v0", "lanes", range(1)), ("roundabout-v1", "idle", range(1))], {0}),
 )
 def test_lockstep_with_highway_env(x64, env_id, policy, seeds):
     """Every vehicle, its lanes, crashes and remaining route, observation and reward at

@@ -39,7 +39,7 @@ MULTI_TTC = {
             ("roundabout-v0", TTC, 2),
             ("exit-v0", TTC, 1),
         ],
-        {1, 2, 3},
+        {2, 3},
     ),
 )
 def test_lockstep_observation_is_highway_envs(x64, env_id, config, seed):

@@ -117,7 +117,7 @@ def test_seeded_reset_replays_randomize_behavior(vtype):
             ("highway-fast-v0", {"other_vehicles_type": B.CLASS_PATHS[B.AGGRESSIVE]}, 1),
             ("highway-v0", {"other_vehicles_mixture": FOUR, "duration": 15}, 2),
         ],
-        {0, 1},
+        {0},
     ),
 )
 def test_lockstep_episodes(env_id, config, seed):
@@ -134,7 +134,7 @@ def test_lockstep_episodes(env_id, config, seed):
 KINEMATIC_EGO_ROADS = {"highway-v0": ("0", "1"), "merge-v0": ("a", "b")}
 
 
-@pytest.mark.parametrize("env_id", list(KINEMATIC_EGO_ROADS))
+@pytest.mark.parametrize("env_id", H.slow_except(list(KINEMATIC_EGO_ROADS), {1}))
 def test_linear_traffic_predicts_a_kinematic_ego_at_its_own_speed(env_id):
     """A LinearVehicle predicts a vehicle's acceleration from `getattr(ego, "target_speed",
     ego.speed)`: a kinematic controlled Vehicle (ContinuousAction) has no target speed,
@@ -217,7 +217,7 @@ NETWORK_CASES = [
 ]
 
 
-@pytest.mark.parametrize("env_id, config, seed", H.slow_except(NETWORK_CASES, {0, 1}))
+@pytest.mark.parametrize("env_id, config, seed", H.slow_except(NETWORK_CASES, {0}))
 def test_network_lockstep_episodes(env_id, config, seed):
     """Every traffic class on the road networks (curved and sine lanes, routes, merge-v0's
     obstacle), whole episodes against highway-env (merge-v0: 60 steps), float64 default
@@ -240,7 +240,7 @@ def test_network_lockstep_episodes(env_id, config, seed):
                 {"roundabout_lanes": 1, "vehicles_count": 25},
             ),  # absent slots
         ],
-        {0, 1},
+        {0},
     ),
 )
 def test_network_seeded_reset_replays_randomize_behavior(env_id, config):
