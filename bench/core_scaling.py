@@ -26,15 +26,15 @@ import time
 from pathlib import Path
 
 _BENCH_DIR = Path(__file__).resolve().parent
+sys.path.insert(0, str(_BENCH_DIR.parent))  # jaxhighway from the repo checkout
+sys.path.insert(0, str(_BENCH_DIR))  # env_throughput.py, throughput_report.py
 CHILD_FLAG = "--child"
 
 
 def _child(case: str, num_envs: int, steps: int, repeats: int, chunk_envs: int,
            core: int) -> None:  # fmt: skip
     """One pinned process: compile, say 'ready', wait for a line, time, print JSON."""
-    os.sched_setaffinity(0, {core})
-    sys.path.insert(0, str(_BENCH_DIR.parent))
-    sys.path.insert(0, str(_BENCH_DIR))
+    os.sched_setaffinity(0, {core})  # before JAX starts its backend
     import jax
     from env_throughput import ENV_CASES, build_rollout, initial_carry, reset_batch
 
@@ -67,17 +67,22 @@ def run_together(case: str, cores: list[int], args) -> list[dict]:
         )  # fmt: skip
         for core in cores
     ]
-    for p in procs:
-        line = p.stdout.readline()
-        if line.strip() != "ready":
-            raise SystemExit(f"child failed before its timed runs: {line!r}")
-    for p in procs:
-        p.stdin.write("go\n")
-        p.stdin.flush()
-    results = [json.loads(p.stdout.readline()) for p in procs]
-    for p in procs:
-        if p.wait() != 0:
-            raise SystemExit(f"child exited with {p.returncode}")
+    try:
+        for p in procs:
+            line = p.stdout.readline()
+            if line.strip() != "ready":
+                raise SystemExit(f"child failed before its timed runs: {line!r}")
+        for p in procs:
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        results = [json.loads(p.stdout.readline()) for p in procs]
+        for p in procs:
+            if p.wait() != 0:
+                raise SystemExit(f"child exited with {p.returncode}")
+    finally:  # no child is left waiting for its start line
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
     return results
 
 
@@ -127,7 +132,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if min(args.num_envs, args.steps, args.repeats) < 1 or args.chunk_envs < 0:
         parser.error("--num-envs, --steps, --repeats must be >= 1 and --chunk-envs >= 0")
-    sys.path.insert(0, str(_BENCH_DIR))
     from env_throughput import ENV_CASES
 
     unknown = [c for c in args.cases if c not in ENV_CASES]
